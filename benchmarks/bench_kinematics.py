@@ -11,11 +11,11 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from collections.abc import Callable
 
 import numpy as np
 
 from benchmarks.reference import loop_ik
+from benchmarks.timing import median_time
 from control import forward_kinematics, inverse_kinematics, load_robot, matrix_from_rpy
 from control.kinematics import jacobian_condition
 from control.robot import Robot
@@ -32,15 +32,6 @@ def random_poses(robot: Robot, n: int, rng: np.random.Generator) -> np.ndarray:
     x[q : 2 * q] = home
     x[q : 2 * q, 2] += rng.uniform(-0.10, 0.10, q)
     return x
-
-
-def median_time(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:

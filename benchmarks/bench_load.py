@@ -1,19 +1,23 @@
 """Benchmark under load: 50 concurrent clients send check and status queries while one
 client runs motions. Reports whether every query was answered, the reply latency (p50,
-p99, max), the motions that finished, and how many setpoints reached the drives late
-(target: none). Run: ``python -m benchmarks.bench_load``.
+p99, max), the motions that finished, and how many setpoints reached the drives late:
+all of them, those host stalls explain, and those the service sent late (target: none).
+Run: ``python -m benchmarks.bench_load [--clients N] [--queries K] [--kinds check,status]``.
 
 The 50 clients are threads over 5 zenoh sessions (10 each): 50 sessions in one process
 of this 2-core machine spend its CPU on their own runtimes (measured: the service's
 setpoints then arrive up to 350 ms late everywhere), which is a test artefact, not what
-50 clients on their own machines would do to the service."""
+50 clients on their own machines would do to the service. ``run_load`` is also what
+``tests/service/test_load.py`` runs."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import tempfile
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,83 +32,127 @@ HOME = np.asarray(ROBOT.home.position)
 CLIENTS = 50
 QUERIES_EACH = 10
 PACE = 0.5  # [s] between one client's queries: 100 queries/s from the 50, half of them plans
+SESSIONS = 5
+
+
+@dataclass
+class LoadResult:
+    queries: int  # sent
+    replies: list[int] = field(default_factory=list)  # replies per query (must be 1 each)
+    failures: list[str] = field(default_factory=list)  # queries without exactly one ok reply
+    latency: list[float] = field(default_factory=list)  # [s] per query
+    motions: list[str] = field(default_factory=list)  # how each motion ended
+    late: int = 0  # setpoints that reached the drives after their time
+    late_by_host: int = 0  # of them, those host stalls explain
+    host_stalls: int = 0
+    host_stall_longest: float = 0.0  # [s]
+    setpoints: int = 0  # streamed during the run
+
+    @property
+    def late_by_service(self) -> int:
+        return self.late - self.late_by_host
+
+    def table(self) -> str:
+        lat = np.array(self.latency or [np.nan]) * 1e3
+        answered = len(self.replies) - len(self.failures)
+        return "\n".join(
+            [
+                f"queries answered (one ok reply each): {answered} of {self.queries}",
+                f"reply latency: p50 {np.median(lat):.1f} ms, p99 {np.percentile(lat, 99):.1f} "
+                f"ms, max {lat.max():.1f} ms",
+                f"motions: {self.motions.count('motion_finished')} finished of "
+                f"{len(self.motions)} ({sorted(set(self.motions))})",
+                f"setpoints streamed: {self.setpoints}; late at the drives: {self.late}, of "
+                f"them {self.late_by_host} by host stalls, {self.late_by_service} by the "
+                f"service (target 0)",
+                f"host stalls seen: {self.host_stalls}, longest "
+                f"{self.host_stall_longest * 1e3:.0f} ms",
+                *(f"  failure: {f}" for f in self.failures[:5]),
+            ]
+        )
+
+
+def _drive_counts(stack: LocalStack) -> np.ndarray:
+    time.sleep(0.15)  # the drives classify a late setpoint 0.1 s after it came
+    with stack._lock:
+        fb = stack.feedback[-1]
+    keys = ("late_samples", "late_in_host_stalls", "host_stalls", "host_stall_longest")
+    return np.array([fb[k] for k in keys], dtype=float)
+
+
+def run_load(
+    stack: LocalStack, *, clients: int = CLIENTS, queries: int = QUERIES_EACH,
+    kinds: tuple[str, ...] = ("check", "status"),
+) -> LoadResult:  # fmt: skip
+    """``clients`` threads, each sending ``queries`` queries (cycling through ``kinds``)
+    every PACE seconds, while this thread moves the robot back and forth until they are
+    done (and for at least as long as they would take)."""
+    res = LoadResult(queries=clients * queries if kinds else 0)
+    lock = threading.Lock()
+    before = _drive_counts(stack)
+    with stack._lock:
+        cmd0 = len(stack.cmd)
+    sessions = [zenoh.open(make_config(connect=[stack.endpoint])) for _ in range(SESSIONS)]
+
+    def client(i: int) -> None:
+        sess = sessions[i % len(sessions)]
+        time.sleep(PACE * i / clients)  # spread the clients over one period
+        for k in range(queries):
+            time.sleep(PACE)
+            name = kinds[(i + k) % len(kinds)]
+            body = {"kind": "ptp", "target": {"position": (HOME + [0, 0.01 * (k % 5), 0]).tolist()}}
+            t0 = time.perf_counter()
+            got = list(sess.get(stack.keys[name], payload=json.dumps(body).encode(), timeout=15.0))
+            dt = time.perf_counter() - t0
+            oks = [json.loads(r.ok.payload.to_bytes()) for r in got if r.ok is not None]
+            with lock:
+                res.replies.append(len(got))
+                res.latency.append(dt)
+                if len(got) != 1 or len(oks) != 1:
+                    res.failures.append(f"client {i} query {k} ({name}): {len(got)} replies")
+                elif not oks[0].get("ok"):
+                    res.failures.append(f"client {i} query {k} ({name}): {oks[0]['error']}")
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients if kinds else 0)]
+    for t in threads:
+        t.start()
+    until = time.monotonic() + PACE * (queries + 1)
+    moves = 0
+    while any(t.is_alive() for t in threads) or time.monotonic() < until:
+        try:
+            r = stack.client.move((HOME + [0.0, 0.1 * (-1) ** moves, 0.0]).tolist())
+            res.motions.append(stack.client.wait(r["motion_id"], timeout=30)["event"])
+        except Exception as exc:  # e.g. fault_active after a fault: report, go on
+            res.motions.append(getattr(exc, "code", type(exc).__name__))
+            time.sleep(0.2)
+        moves += 1
+    for t in threads:
+        t.join()
+    for sess in sessions:
+        sess.close()
+    after = _drive_counts(stack)
+    late, by_host, stalls, _ = after - before
+    res.late, res.late_by_host, res.host_stalls = int(late), int(by_host), int(stalls)
+    res.host_stall_longest = float(after[3])
+    with stack._lock:
+        res.setpoints = sum(len(m["samples"]) for m in stack.cmd[cmd0:])
+    return res
 
 
 def main() -> None:
-    s = LocalStack(Path(tempfile.mkdtemp(prefix="bench_load_")))
-    latencies: list[float] = []
-    failures: list[str] = []
-    lock = threading.Lock()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clients", type=int, default=CLIENTS)
+    ap.add_argument("--queries", type=int, default=QUERIES_EACH, help="per client")
+    ap.add_argument("--kinds", default="check,status", help="comma-separated query kinds")
+    args = ap.parse_args()
+    stack = LocalStack(Path(tempfile.mkdtemp(prefix="bench_load_")))
     try:
-        with s._lock:
-            late0 = s.feedback[-1]["late_samples"]
-
-        sessions = [zenoh.open(make_config(connect=[s.endpoint])) for _ in range(5)]
-
-        def client(i: int) -> None:
-            if True:
-                sess = sessions[i % len(sessions)]
-                time.sleep(PACE * i / CLIENTS)  # spread the clients over one period
-                for k in range(QUERIES_EACH):
-                    time.sleep(PACE)
-                    name = "check" if (i + k) % 2 else "status"
-                    body = {
-                        "kind": "ptp",
-                        "target": {"position": (HOME + [0, 0.01 * (k % 5), 0]).tolist()},
-                    }
-                    t0 = time.perf_counter()
-                    replies = [r for r in sess.get(s.keys[name], payload=json.dumps(body).encode(),
-                                                   timeout=15.0) if r.ok is not None]  # fmt: skip
-                    dt = time.perf_counter() - t0
-                    with lock:
-                        if len(replies) != 1:
-                            failures.append(f"client {i} query {k}: {len(replies)} replies")
-                        elif not json.loads(replies[0].ok.payload.to_bytes()).get("ok"):
-                            failures.append(
-                                f"client {i} query {k}: {replies[0].ok.payload.to_bytes()[:100]!r}"
-                            )
-                        latencies.append(dt)
-
-        threads = [threading.Thread(target=client, args=(i,)) for i in range(CLIENTS)]
-        for t in threads:
-            t.start()
-        moves = 0
-        ends: list[str] = []
-        while any(t.is_alive() for t in threads):
-            y = 0.1 * (-1) ** moves
-            try:
-                r = s.client.move((HOME + [0.0, y, 0.0]).tolist())
-                ends.append(s.client.wait(r["motion_id"], timeout=30)["event"])
-            except Exception as exc:  # e.g. fault_active after a fault: report, go on
-                ends.append(getattr(exc, "code", type(exc).__name__))
-                time.sleep(0.2)
-            moves += 1
-        for t in threads:
-            t.join()
-        for sess in sessions:
-            sess.close()
-        with s._lock:
-            late = s.feedback[-1]["late_samples"] - late0
-            lead = np.array([m["samples"][-1]["t"] - m["_received"] for m in s.cmd]) * 1e3
-        print(
-            "\nlead of each message's last sample when it arrived here: "
-            f"min {lead.min():.1f} ms, "
-            f"p1 {np.percentile(lead, 1):.1f} ms, median {np.median(lead):.1f} ms"
-        )
-        lat = np.array(latencies) * 1e3
-        p50, p99 = np.median(lat), np.percentile(lat, 99)
-        print(
-            f"\n{CLIENTS} clients x {QUERIES_EACH} queries, {moves} motions: reply latency "
-            f"p50 {p50:.1f} ms, p99 {p99:.1f} ms, max {lat.max():.1f} ms; late setpoints {late}"
-        )
-        answered = len(latencies) - len(failures)
-        finished = ends.count("motion_finished")
-        print(f"queries answered: {answered} of {CLIENTS * QUERIES_EACH}; "
-              f"motions: {finished} finished of {moves} ({set(ends)})")  # fmt: skip
-        for f in failures[:5]:
-            print("  failure:", f)
+        kinds = tuple(args.kinds.split(",")) if args.kinds else ()
+        res = run_load(stack, clients=args.clients, queries=args.queries, kinds=kinds)
+        print(f"\n{args.clients} clients x {args.queries} queries ({args.kinds or 'none'}):")
+        print(res.table())
     finally:
-        s.close()
+        stack.close()
 
 
 if __name__ == "__main__":

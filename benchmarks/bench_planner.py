@@ -24,10 +24,10 @@ import argparse
 import itertools
 import statistics
 import time
-from collections.abc import Callable
 
 import numpy as np
 
+from benchmarks.timing import median_time
 from control import load_robot
 from control.pose import Pose
 from control.robot import Robot
@@ -75,15 +75,6 @@ def suite(robot: Robot) -> dict[str, list[Pose]]:
         "Y sweep, Z/roll/yaw zigzag (10 wp)": zigzag,
     }
     return {name: _poses(robot, w) for name, w in paths.items()}
-
-
-def _median_time(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def stop_and_go(robot: Robot, wps: list[Pose]) -> float:
@@ -148,7 +139,7 @@ def main() -> None:
         ratio = traj.duration / t_top
         saving = 1.0 - traj.duration / ruckig
         line = f"{ruckig / t_top:6.3f}" if len(wps) == 2 else f"{'':6}"
-        ms = _median_time(lambda w=wps: plan_path_detailed(robot, w), args.repeat) * 1e3  # type: ignore[misc]
+        ms = median_time(lambda w=wps: plan_path_detailed(robot, w), args.repeat) * 1e3  # type: ignore[misc]
         print(
             f"{name:<44} {traj.duration:6.3f} {t_top:6.3f} {ratio:6.3f} {line} {ruckig:7.3f} "
             f"{100 * saving:6.1f}% {ms:8.1f}  {traj.binding_limit}"
@@ -167,7 +158,7 @@ def main() -> None:
     print("\n(c) planning time, medians of", args.repeat)
     for name in ("Y sweep, Z/roll/yaw wave (10 wp)", "Y sweep, Z/roll/yaw zigzag (10 wp)"):
         ten = suite(robot)[name]
-        t_ten = _median_time(lambda w=ten: plan_path_detailed(robot, w), args.repeat)  # type: ignore[misc]
+        t_ten = median_time(lambda w=ten: plan_path_detailed(robot, w), args.repeat)  # type: ignore[misc]
         n_ten = len(plan_path_detailed(robot, ten).trajectory.t)
         label = f"{name}, force limits, {n_ten} samples"
         print(f"{label:<72} {t_ten * 1e3:8.1f} ms  (target <= 100)")
@@ -183,7 +174,7 @@ def main() -> None:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if plan_ptp(robot, start, b, speed=mid).duration > 2.0 else (lo, mid)
     ptp = plan_ptp(robot, start, b, speed=hi)
-    t_ptp = _median_time(lambda: plan_ptp(robot, start, b, speed=hi), max(args.repeat, 15))
+    t_ptp = median_time(lambda: plan_ptp(robot, start, b, speed=hi), max(args.repeat, 15))
     label = f"2 s point-to-point (plan_ptp, speed {hi:.3f}, {len(ptp.t)} samples mapped + checked)"
     print(f"{label:<72} {t_ptp * 1e3:8.1f} ms  (target <= 10)")
     if t_ptp > 0.01:

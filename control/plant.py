@@ -372,6 +372,7 @@ class MujocoPlant:
         self._integral = np.zeros(6)
         self._hold = np.concatenate([ik.sliders, np.zeros((3, 6))]).reshape(4, 6)
         self._braked = False
+        self.brake_reason: str | None = None
         self._saturated_for = np.zeros(6)
         self._brake_target = np.zeros(6)
         self._brake_time: float | None = None
@@ -483,13 +484,15 @@ class MujocoPlant:
             cursor,
         )
 
-    def brake(self) -> None:
+    def brake(self, reason: str = "commanded") -> None:
         """Brake now: hold the last measured slider positions with the stiff holding loop,
-        zero feedforward, until :meth:`reset` (a watchdog's reaction)."""
+        zero feedforward, until :meth:`reset` (a watchdog's reaction). ``reason`` is kept
+        in :attr:`brake_reason`."""
         if self._braked:
             return
         q, _ = self._measurement()
         self._braked = True
+        self.brake_reason = reason
         self._brake_target = q.copy()
         self._brake_time = self.now
         self._integral[:] = 0.0
@@ -531,7 +534,7 @@ class MujocoPlant:
             if not covered and not self._braked and active:
                 since = qu.t[qu.cursor] + cfg.control_period
                 if t_mid - since > cfg.watchdog_timeout + tol:
-                    self.brake()
+                    self.brake(f"watchdog: no setpoint for {t_mid - since:.3f} s")
             if self._braked:
                 ref, ff = self._brake_target, zero6
                 tau = drive_pd(ref, zero6, zero6, q, qd, self._brake_gains)
@@ -549,7 +552,8 @@ class MujocoPlant:
             # Like a real drive's overload protection: saturated for too long, it brakes.
             self._saturated_for = np.where(sat, self._saturated_for + dt, 0.0)
             if not self._braked and self._saturated_for.max() > cfg.saturation_timeout:
-                self.brake()
+                i = int(np.argmax(self._saturated_for))
+                self.brake(f"overload: drive {i + 1} saturated for {self._saturated_for[i]:.3f} s")
             if use_integral and not self._braked:
                 # Conditional integration (anti-windup): a saturated drive stops integrating
                 # the error that pushes it further into its limit.

@@ -207,6 +207,7 @@ def _time_scale(traj: Trajectory, robot: Robot) -> float:
     if r["slider_force"] > 1.0:
         # τ = τ_g + λ² τ_dyn: the gravity part does not scale.
         ik = traj.ik
+        assert ik is not None  # a trajectory fresh from build_trajectory
         zero = np.zeros_like(traj.twist)
         tau_g = MODELS[traj.model](robot, ik, zero, zero)
         dyn = np.abs(traj.tau_ff - tau_g)
@@ -290,6 +291,7 @@ def _plan(
             k = rep.first_unreachable
             what = "stop" if stop else "straight line"
             # Only the Jacobian's conditioning fails there: singular, not out of reach.
+            assert traj.ik is not None
             err = SingularError if not traj.ik.status[k].any() else UnreachableError
             raise err(
                 f"the {what} leaves the workspace at t = {t[k]:.3f} s: "

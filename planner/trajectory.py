@@ -76,7 +76,7 @@ class Trajectory:
     qdd: Array
     qddd: Array
     tau_ff: Array
-    ik: IKResult = field(repr=False)
+    ik: IKResult | None = field(repr=False)  # None once shipped off its planner process
     limits: LimitReport
     model: str = "complete"
     info: dict[str, object] = field(default_factory=dict)

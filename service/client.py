@@ -30,7 +30,7 @@ from control.errors import (
     UnreachableError,
 )
 from control.pose import Pose
-from service.network import make_config
+from service.network import make_config, open_session
 from service.protocol import DEFAULT_ROBOT_ID, FaultActiveError, keys
 
 
@@ -79,7 +79,7 @@ class Client:
         timeout: float = 5.0,
     ) -> None:
         self._own = session is None
-        self.session = session or zenoh.open(config or make_config(role="client"))
+        self.session = session or open_session(config or make_config(role="client"))
         self.keys, self.timeout = keys(robot_id), timeout
         self._events: deque[dict[str, Any]] = deque(maxlen=1000)
         self._cond = threading.Condition()
@@ -120,7 +120,10 @@ class Client:
             err = msg.get("error", {})
             cls = _ERRORS.get(err.get("code"), ServiceInternalError)
             raise cls(err.get("message", "error"), **err.get("details", {}))
-        raise ServiceTimeoutError(f"no reply on {self.keys[name]} within {self.timeout:g} s")
+        raise ServiceTimeoutError(
+            f"no reply on {self.keys[name]} within {self.timeout:g} s: is a service for this "
+            "robot running, and reachable from here (--connect, --zenoh-config)?"
+        )
 
     def move(
         self,

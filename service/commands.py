@@ -22,7 +22,8 @@ import zenoh
 from control.errors import InvalidRequestError
 from control.robot import load_robot
 from service.client import Client
-from service.network import add_network_args, config_from_args
+from service.network import add_network_args, config_from_args, open_session
+from service.realtime import freeze_heap, set_nice
 
 
 def _wait_for_signal() -> None:
@@ -33,32 +34,10 @@ def _wait_for_signal() -> None:
         done.wait(0.5)
 
 
-def _raise_priority() -> None:
-    """Run this process (every thread it will start) ahead of ordinary work, where the OS
-    lets it (root): a motion controller on a shared machine must not wait for a core
-    longer than its setpoint lookahead."""
-    import os
-
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, -15)
-    except (AttributeError, OSError):
-        pass
-
-
-def _freeze_heap() -> None:
-    """Exclude everything built at start-up from garbage collection: a full collection
-    over the imported libraries' objects pauses every thread for ~60 ms, three times the
-    setpoint lookahead (measured as one gap per motion in the drives' feedback)."""
-    import gc
-
-    gc.collect()
-    gc.freeze()
-
-
 def cmd_serve(args: argparse.Namespace) -> int:
     from service.node import MotionService, ServiceConfig
 
-    _raise_priority()
+    set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     robot = load_robot(args.robot)
     recorder = None
@@ -74,13 +53,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
         )
     observers: list[Callable[[str, dict[str, Any]], None]] = [] if recorder is None else [recorder]
     try:
-        with zenoh.open(config_from_args(args, "service")) as session:
+        with open_session(config_from_args(args, "service")) as session:
             cfg = ServiceConfig(
                 feedback_timeout=args.feedback_timeout,
                 following_error_limit=args.following_error_limit,
             )
             svc = MotionService(robot, session, args.robot_id, cfg, observers=observers)
-            _freeze_heap()
+            freeze_heap()
             svc.start()
             if recorder is not None:  # queued from the first message on; its writer
                 recorder.start()  # process starts once the stream runs (see diagnostics)
@@ -104,7 +83,7 @@ def _disturbance(wrench: list[float] | None, after: float) -> Any:
 def cmd_sim(args: argparse.Namespace) -> int:
     from service.sim import SimConfig, SimulatedDrives
 
-    _raise_priority()
+    set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     from control.plant import Friction, Payload, PlantConfig
 
@@ -119,10 +98,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
         disturbance=_disturbance(args.disturbance, args.disturbance_after),
         seed=args.seed,
     )
-    with zenoh.open(config_from_args(args, "client")) as session:
+    with open_session(config_from_args(args, "client")) as session:
         cfg = SimConfig(watchdog_timeout=args.watchdog)
         sim = SimulatedDrives(robot, session, args.robot_id, cfg, plant)
-        _freeze_heap()
+        freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
         _wait_for_signal()
@@ -257,7 +236,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     from service.protocol import keys
 
     stop_at = time.monotonic() + args.duration if args.duration else float("inf")
-    with zenoh.open(config_from_args(args, "client")) as session:
+    with open_session(config_from_args(args, "client")) as session:
         last = [0.0]
 
         def on_state(sample: zenoh.Sample) -> None:

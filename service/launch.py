@@ -3,12 +3,13 @@ recorder of everything published: what ``prrs demo``, the tests and the benchmar
 
 ``prrs serve`` and ``prrs sim`` start as child processes of this one, each with its log
 file; the service listens on its endpoint, the drives connect to it and listen on their
-own (zenoh peers do not route for each other, so the recorder connects to both).
+own (zenoh peers do not route for each other, so the recorder connects to both). With
+``router=True`` a ``prrs router`` process is the one endpoint everyone connects to, as in
+a deployment across machines (deploy/README.md).
 """
 
 from __future__ import annotations
 
-import ctypes
 import itertools
 import json
 import os
@@ -29,15 +30,7 @@ import zenoh
 from service.client import Client
 from service.network import make_config
 from service.protocol import keys
-
-
-def _die_with_parent() -> None:
-    """In the child: get SIGTERM when the parent dies, so a crashed test or demo leaves no
-    orphaned service or simulation running (Linux prctl PR_SET_PDEATHSIG)."""
-    try:
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM, 0, 0, 0)
-    except OSError:
-        pass
+from service.realtime import die_with_parent
 
 
 def _wait_listening(endpoint: str, timeout: float = 60.0) -> None:
@@ -68,6 +61,7 @@ class LocalStack:
         sim_args: tuple[str, ...] = (),
         endpoint: str | None = None,
         robot_id: str | None = None,
+        router: bool = False,
     ):
         self.tmp = tmp
         tmp.mkdir(parents=True, exist_ok=True)
@@ -75,6 +69,7 @@ class LocalStack:
         # Peers do not route for each other: the recorder also connects to the simulated
         # drives directly to see their feedback (the service's peers see only the service).
         self.sim_endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.router = router
         self.robot_id = robot_id or f"t{uuid.uuid4().hex[:8]}"
         self.keys = keys(self.robot_id)
         self.serve_args, self.sim_args = serve_args, sim_args
@@ -84,11 +79,26 @@ class LocalStack:
         self.feedback: list[dict[str, Any]] = []
         self.states: list[dict[str, Any]] = []
         self._lock = threading.Lock()
+        if router:
+            # Behind a router everyone is a zenoh client: a router does not forward
+            # between peers (it expects peers to reach each other directly).
+            self._client_conf = tmp / "client.json5"
+            self._client_conf.write_text(
+                json.dumps({"mode": "client", "connect": {"endpoints": [self.endpoint]}})
+            )
+            self.start("router")
+            _wait_listening(self.endpoint)
         self.start("serve")
         self.start("sim")
-        for ep in (self.endpoint, self.sim_endpoint):  # a peer does not retry a refused
-            _wait_listening(ep)  # connect soon enough: open the recorder once both listen
-        self.session = zenoh.open(make_config(connect=[self.endpoint, self.sim_endpoint]))
+        listening = [self.endpoint] if router else [self.endpoint, self.sim_endpoint]
+        for ep in listening:  # a peer does not retry a refused connect soon enough:
+            _wait_listening(ep)  # open the recorder once all listen
+        conf = (
+            zenoh.Config.from_file(str(self._client_conf))
+            if router
+            else make_config(connect=listening)
+        )
+        self.session = zenoh.open(conf)
         self._subs = [
             self.session.declare_subscriber(self.keys[k], self._recorder(store))
             for k, store in (("cmd", self.cmd), ("events", self.events),
@@ -107,19 +117,27 @@ class LocalStack:
         return on
 
     def start(self, which: str) -> None:
-        if which == "serve":
+        """Start "serve", "sim" or (with ``router=True``) "router"."""
+        if which == "router":
+            net = ["--listen", self.endpoint]
+        elif self.router:
+            net = ["--zenoh-config", str(self._client_conf)]
+        elif which == "serve":
             net = ["--listen", self.endpoint]
         else:
             net = ["--connect", self.endpoint, "--listen", self.sim_endpoint]
-        extra = self.serve_args if which == "serve" else self.sim_args
+        extra = {"serve": self.serve_args, "sim": self.sim_args}.get(which, ())
         log = open(self.tmp / f"{which}.log", "ab")
         self.procs[which] = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", which, "--robot-id", self.robot_id, *net, *extra],
-            preexec_fn=_die_with_parent,
+            [sys.executable, "-m", "service.cli", which, *self._id(which), *net, *extra],
+            preexec_fn=die_with_parent,
             stdout=log,
             stderr=subprocess.STDOUT,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
+
+    def _id(self, which: str) -> list[str]:
+        return [] if which == "router" else ["--robot-id", self.robot_id]
 
     def kill(self, which: str, sig: int = signal.SIGKILL) -> None:
         p = self.procs.pop(which)

@@ -14,7 +14,27 @@ from collections.abc import Sequence
 
 import zenoh
 
+from control.errors import PrrsError
 from service.protocol import DEFAULT_ENDPOINT, DEFAULT_ROBOT_ID
+
+
+class NetworkError(PrrsError):
+    """Zenoh refused a configuration or a session (a bad config file, a refused link)."""
+
+    code = "network"
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open`` with zenoh's errors as :class:`NetworkError` (a sentence, no trace)."""
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise NetworkError(f"zenoh could not open a session: {_first_line(exc)}") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    # zenoh appends the Rust source location: a person needs the sentence only.
+    return str(exc).split(" at /", 1)[0].strip()
 
 
 def add_network_args(p: argparse.ArgumentParser) -> None:
@@ -36,7 +56,10 @@ def make_config(
     Without a file and without flags, the service listens on :data:`DEFAULT_ENDPOINT` and
     everything else connects to it.
     """
-    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    try:
+        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise NetworkError(f"zenoh config {config_file}: {_first_line(exc)}") from None
     if not config_file:
         conf.insert_json5("mode", json.dumps("peer"))
         conf.insert_json5("scouting/multicast/enabled", "false")

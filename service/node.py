@@ -1,17 +1,21 @@
 """The motion service: a zenoh node that plans requests, streams slider setpoints to the
 drives, supervises what comes back and tells everyone what happens.
 
-Threads: zenoh's callback threads serve the queryables and the feedback subscription; one
-streaming thread publishes setpoints with a short lookahead, the state at ~100 Hz, and runs
-the supervision (feedback timeout, following error, the last-line guard). The timeline and
-the mode are shared under one lock; requests that change the motion are serialized.
+Threads: zenoh's callback threads only enqueue queries (a zenoh thread that waits, for a
+plan or for the interpreter lock, holds up the network I/O of the setpoints too) and
+deliver the feedback; one thread per queryable answers its queries in order; plans are
+made in two child processes (:mod:`service.planning`: one for motions, one for checks),
+so the interpreter lock stays free for the streaming thread, which publishes setpoints
+with a short lookahead, the state at ~100 Hz, and runs the supervision (feedback timeout,
+following error, the last-line guard). The timeline and the mode are shared under one
+lock; requests that change the motion are serialized.
 """
 
 from __future__ import annotations
 
-import ctypes
 import json
 import logging
+import queue
 import threading
 import time
 import uuid
@@ -26,11 +30,11 @@ import zenoh
 from control.errors import InvalidRequestError, PlanningFailedError, PrrsError
 from control.kinematics import forward_kinematics
 from control.robot import Robot
-from planner.plan import plan
 from planner.ptp import plan_stop
-from planner.request import MAX_BODY_BYTES, parse_request
+from planner.request import MotionRequest, parse_request
 from planner.trajectory import PlatformState, Trajectory
 from service.guard import Guard
+from service.planning import PlannerProcess
 from service.protocol import (
     FaultActiveError,
     encode,
@@ -39,6 +43,7 @@ from service.protocol import (
     keys,
     pose_dict,
 )
+from service.realtime import realtime_thread
 from service.timeline import Segment, Timeline
 
 log = logging.getLogger("prrs.service")
@@ -80,9 +85,9 @@ class MotionService:
         self.observers = observers or []
         self._lock = threading.RLock()
         self._command_lock = threading.Lock()
-        # One check plans at a time: many planning threads would queue for the GIL ahead of
-        # the streaming thread (measured: 50 clients' checks made 900 setpoints late).
-        self._check_slot = threading.BoundedSemaphore(1)
+        # Checks are advisory: they plan in a process of their own, below the motions'.
+        self._planner = PlannerProcess(robot, dt=self.cfg.dt, model=self.cfg.model)
+        self._checker = PlannerProcess(robot, dt=self.cfg.dt, model=self.cfg.model, nice=5)
         self._stop_event = threading.Event()
         self._t0 = time.monotonic()
         self.timeline: Timeline | None = None  # until the first feedback arrives
@@ -95,7 +100,8 @@ class MotionService:
         # (t, q, q̇, q̈) of the setpoints sent, newest last: for following error and rewinds
         self._sent: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=4000)
         self._stops_pending: list[tuple[float, str]] = []  # (end time, reason) of stops
-        self._pending_fault: tuple[str, str] | None = None  # raised off the stream thread
+        # A fault found off the streaming thread, tripped (stop planned) on it:
+        self._pending_fault: tuple[str, str, dict[str, Any]] | None = None
         self._drives_braked = False  # as the drives last reported (trip on the edge only)
         self._epoch = 0  # counts stops: a motion planned across a stop is not started
         # Recent planning times [s]: a replacement starts at least twice the slowest of them
@@ -109,23 +115,32 @@ class MotionService:
         self._pub_cmd = session.declare_publisher(self.keys["cmd"])
         self._pub_state = session.declare_publisher(self.keys["state"], congestion_control=drop)
         self._pub_events = session.declare_publisher(self.keys["events"], congestion_control=drop)
+        answer = {
+            "motion": self._motion,
+            "check": self._check,
+            "stop": self._stop,
+            "reset": self._reset,
+            "status": self._status,
+        }
+        self._inboxes: dict[str, queue.SimpleQueue[zenoh.Query | None]] = {
+            name: queue.SimpleQueue() for name in answer
+        }
         self._entities: list[Any] = [
-            session.declare_subscriber(self.keys["feedback"], self._on_feedback),
-            session.declare_queryable(self.keys["motion"], self._query(self._motion)),
-            session.declare_queryable(self.keys["check"], self._query(self._check)),
-            session.declare_queryable(self.keys["stop"], self._query(self._stop)),
-            session.declare_queryable(self.keys["reset"], self._query(self._reset)),
-            session.declare_queryable(self.keys["status"], self._query(self._status)),
+            session.declare_subscriber(self.keys["feedback"], self._on_feedback)
+        ] + [session.declare_queryable(self.keys[n], box.put) for n, box in self._inboxes.items()]
+        self._threads = [threading.Thread(target=self._stream, name="prrs-stream", daemon=True)]
+        self._threads += [
+            threading.Thread(target=self._serve, args=(n, fn), name=f"prrs-{n}", daemon=True)
+            for n, fn in answer.items()
         ]
-        self._thread = threading.Thread(target=self._stream, name="prrs-stream", daemon=True)
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Plan once before serving: the first plan of a process pays for caches and
-        imports that would otherwise make the first request miss its splice deadline."""
+        """Plan a stop once before serving (stops are planned here, never behind a motion in
+        the planner process): the first plan of a process pays for caches and imports."""
         rest = PlatformState.at_rest(self.robot.home)
         target = {"position": list(np.add(self.robot.home.position, [0.0, 1e-3, 0.0]))}
-        move = plan(self.robot, parse_request({"kind": "ptp", "target": target}), rest)
+        move = self._planner.plan(parse_request({"kind": "ptp", "target": target}), rest)
         plan_stop(self.robot, move.state(len(move.t) // 2))
 
     # ---- lifecycle -------------------------------------------------------------------
@@ -135,14 +150,20 @@ class MotionService:
         return time.monotonic()
 
     def start(self) -> None:
-        self._thread.start()
+        for th in self._threads:
+            th.start()
 
     def close(self) -> None:
         self._stop_event.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
         for e in self._entities:
             e.undeclare()
+        for box in self._inboxes.values():
+            box.put(None)
+        for th in self._threads:
+            if th.is_alive():
+                th.join(timeout=2.0)
+        self._planner.close()
+        self._checker.close()
 
     # ---- publishing ------------------------------------------------------------------
 
@@ -161,19 +182,35 @@ class MotionService:
 
     # ---- queries ---------------------------------------------------------------------
 
-    def _query(self, fn: Callable[[bytes], dict[str, Any]]) -> Callable[[zenoh.Query], None]:
-        def handler(query: zenoh.Query) -> None:
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                reply = fn(payload)
-            except PrrsError as exc:
-                reply = error_reply(exc)
-            except Exception as exc:  # a bug: reply, log, keep serving
-                log.exception("query on %s failed", query.key_expr)
-                reply = internal_error_reply(exc)
-            query.reply(query.key_expr, encode(reply))
+    def _serve(self, name: str, fn: Callable[[bytes], dict[str, Any]]) -> None:
+        """Answer the queries of one queryable in order of arrival, each exactly once."""
+        inbox = self._inboxes[name]
+        while (query := inbox.get()) is not None:
+            with query:  # leaving it finalizes the query: the client's get returns
+                try:
+                    self._answer(name, fn, query)
+                except Exception:  # e.g. the client is gone: nothing to answer
+                    log.exception("reply on %s failed", name)
 
-        return handler
+    def _answer(self, name: str, fn: Callable[[bytes], dict[str, Any]], query: zenoh.Query) -> None:
+        key = self.keys[name]
+        try:
+            if name in ("motion", "check", "reset") and str(query.key_expr) != key:
+                # A wildcard reaches every queryable at once: it must not start a motion
+                # (and reset a fault) as a side effect. Stop and status are always safe.
+                raise InvalidRequestError(
+                    f"{name} is answered only on its exact key {key!r}, not on "
+                    f"{str(query.key_expr)!r}",
+                    field="key_expr",
+                )
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = fn(payload)
+        except PrrsError as exc:
+            reply = error_reply(exc)
+        except Exception as exc:  # a bug: reply, log, keep serving
+            log.exception("query on %s failed", key)
+            reply = internal_error_reply(exc)
+        query.reply(key, encode(reply))
 
     def _require_ready(self) -> Timeline:
         if self.timeline is None:
@@ -185,8 +222,9 @@ class MotionService:
             )
         return self.timeline
 
-    def _plan_from(self, body: bytes, t_start: float, tl: Timeline) -> tuple[Any, Trajectory]:
-        req = parse_request(body, allow_start=False)
+    def _plan_from(
+        self, req: MotionRequest, t_start: float, tl: Timeline, planner: PlannerProcess
+    ) -> Trajectory:
         with self._lock:
             state = tl.state_at(t_start)
         if req.kind == "path" and not state.at_rest_now:
@@ -194,23 +232,20 @@ class MotionService:
                 "a path starts at rest: stop the running motion first, or send a ptp move",
                 field="kind",
             )
-        return req, plan(self.robot, req, state, dt=self.cfg.dt, model=self.cfg.model)
+        return planner.plan(req, state)
 
     def _check(self, body: bytes) -> dict[str, Any]:
-        parse_request(body, allow_start=False)  # refuse bad bodies without waiting
+        req = parse_request(body, allow_start=False)
         tl = self._require_ready()
-        with self._check_slot:
-            t_start = tl.grid(self.now() + self.cfg.splice_margin)
-            req, traj = self._plan_from(body, t_start, tl)
+        t_start = tl.grid(self.now() + self.cfg.splice_margin)
+        traj = self._plan_from(req, t_start, tl, self._checker)
         out = {"ok": True, **traj.summary()}
         if req.tag is not None:
             out["tag"] = req.tag
         return out
 
     def _motion(self, body: bytes) -> dict[str, Any]:
-        if len(body) > MAX_BODY_BYTES:  # refuse before any work
-            parse_request(body)
-        parse_request(body, allow_start=False)  # a bad body is invalid_request, fault or not
+        req = parse_request(body, allow_start=False)  # invalid_request, fault or not
         with self._command_lock:
             tl = self._require_ready()
             epoch = self._epoch
@@ -223,7 +258,7 @@ class MotionService:
                         s for s in tl.segments if s.start > t_start
                     ]
                 idle_from = t_start if resting else None
-                req, traj = self._plan_from(body, t_start, tl)
+                traj = self._plan_from(req, t_start, tl, self._planner)
                 self._plan_times.append(time.perf_counter() - began)
                 with self._lock:
                     if self._epoch != epoch:
@@ -312,6 +347,11 @@ class MotionService:
             if self._feedback_age() > self.cfg.feedback_timeout:
                 raise FaultActiveError("feedback from the drives is still missing")
             cleared, self.fault = self.fault, None
+            fb = self._feedback
+            if self._drives_braked and fb is not None:
+                # Braked drives stand wherever the brake caught them and take no setpoint
+                # that does not hold them there: take over from where they stand.
+                self._hold_here(fb[1])
         self._emit("fault_cleared", None, fault=cleared)
         return {"ok": True, "cleared": cleared}
 
@@ -337,7 +377,7 @@ class MotionService:
         with self._lock:
             self._feedback = (t, q, qd, self.now())
             if self.timeline is None:
-                self._initialize(q)
+                self._hold_here(q)
                 if braked:  # e.g. a restart after the old service died mid-motion
                     self.fault = {
                         "code": "drives_braked",
@@ -346,24 +386,31 @@ class MotionService:
                     }
             elif braked and not self._drives_braked:
                 self._fault_later("drives_braked", "the drives braked by themselves")
+            elif not braked:
+                self._check_following(t, q)
             self._drives_braked = braked
         self._observe("feedback", msg)
 
-    def _initialize(self, q: np.ndarray) -> None:
-        """The first feedback: hold where the robot is (forward kinematics from home)."""
-        fk = forward_kinematics(self.robot, q)
+    def _hold_here(self, q: np.ndarray) -> None:
+        """Hold where the sliders ``q`` put the platform (forward kinematics), with nothing
+        planned and nothing sent: at the first feedback, and when taking over from braked
+        drives. The first setpoint is due a streaming tick from now, so that it is on time."""
+        fk = forward_kinematics(self.robot, q, self._pose_estimate)
         self._pose_estimate = (fk.position, fk.rotation)
         hold = PlatformState(fk.position, fk.rotation, np.zeros(6), np.zeros(6))
         self.timeline = Timeline(self.robot, hold, self.cfg.dt, self.cfg.model)
-        self._sent_until = self.timeline.grid(self.now()) - self.cfg.dt
-        log.info("drives found; holding at %s", fk.position)
+        self._sent_until = self.timeline.grid(self.now() + self.cfg.tick)
+        self._sent.clear()
+        self.guard.rewind(None)
+        log.info("holding at %s", fk.position)
 
     def _feedback_age(self) -> float:
         fb = self._feedback
         return np.inf if fb is None else self.now() - fb[3]
 
-    def _fault_later(self, code: str, message: str) -> None:
-        self._pending_fault = (code, message)
+    def _fault_later(self, code: str, message: str, **detail: Any) -> None:
+        if self._pending_fault is None:  # the first cause is the one to report
+            self._pending_fault = (code, message, detail)
 
     def _trip(self, code: str, message: str, **detail: Any) -> None:
         """Latch a fault and stop (once; further trips while latched are ignored)."""
@@ -376,30 +423,32 @@ class MotionService:
 
     def _supervise(self, now: float) -> None:
         if self._pending_fault is not None:
-            code, message = self._pending_fault
+            code, message, detail = self._pending_fault
             self._pending_fault = None
-            self._trip(code, message)
+            self._trip(code, message, **detail)
         fb = self._feedback
-        if fb is None:
-            return
-        if now - fb[3] > self.cfg.feedback_timeout:
+        if fb is not None and now - fb[3] > self.cfg.feedback_timeout:
             self._trip("feedback_lost", f"no feedback for {now - fb[3]:.3f} s")
+
+    def _check_following(self, t: float, q: np.ndarray) -> None:
+        """Every feedback sample against the setpoint the drives had then: a jump or a
+        push shows in the one sample it happens in, not only if a tick samples it."""
+        q_cmd = self._commanded_q(t)
+        if q_cmd is None or self.fault is not None:
             return
-        q_cmd = self._commanded_q(fb[0])
-        if q_cmd is not None:
-            err = np.abs(fb[1] - q_cmd)
-            if err.max() > self.cfg.following_error_limit:
-                i = int(np.argmax(err))
-                self._trip(
-                    "following_error",
-                    f"slider {i + 1} following error {err[i] * 1e3:.2f} mm over "
-                    f"{self.cfg.following_error_limit * 1e3:.2f} mm",
-                    slider=i + 1,
-                    error=float(err[i]),
-                    at=fb[0],
-                    measured=fb[1].tolist(),
-                    commanded=q_cmd.tolist(),
-                )
+        err = np.abs(q - q_cmd)
+        if err.max() > self.cfg.following_error_limit:
+            i = int(np.argmax(err))
+            self._fault_later(
+                "following_error",
+                f"slider {i + 1} following error {err[i] * 1e3:.2f} mm over "
+                f"{self.cfg.following_error_limit * 1e3:.2f} mm",
+                slider=i + 1,
+                error=float(err[i]),
+                at=t,
+                measured=q.tolist(),
+                commanded=q_cmd.tolist(),
+            )
 
     def _commanded_q(self, t: float) -> np.ndarray | None:
         """The setpoint the drives had at time t (from what was sent), if still known."""
@@ -412,7 +461,7 @@ class MotionService:
     # ---- the streaming thread --------------------------------------------------------
 
     def _stream(self) -> None:
-        _set_timer_slack()
+        realtime_thread()
         next_tick = self.now()
         next_state = next_tick
         while not self._stop_event.is_set():
@@ -435,9 +484,11 @@ class MotionService:
                 next_tick = self.now()
 
     def _send(self, now: float) -> None:
-        tl = self.timeline
-        assert tl is not None
-        with self._lock:
+        with self._lock:  # the timeline too: a reset may replace it (see _hold_here)
+            tl = self.timeline
+            assert tl is not None
+            if not self._sent:  # nothing sent since a hold began: start on time
+                self._sent_until = max(self._sent_until, tl.grid(now))
             runs = tl.samples(self._sent_until, now + self.cfg.lookahead)
             for run in runs:
                 problem = self.guard.check(run)
@@ -446,7 +497,7 @@ class MotionService:
                     if stopping is not None and stopping.motion_id is None:
                         self.guard.accept_anyway(run)  # a stop goes out regardless
                     else:
-                        self._pending_fault = ("guard", f"setpoint refused: {problem}")
+                        self._fault_later("guard", f"setpoint refused: {problem}")
                         return
                 msg = {"seq": self._seq, "samples": run.to_messages(), "motion_id": run.motion_id}
                 self._pub_cmd.put(encode(msg))
@@ -511,26 +562,3 @@ class MotionService:
         msg = self._state_message(now)
         self._pub_state.put(encode(msg))
         self._observe("state", msg)
-
-
-def _set_timer_slack() -> None:
-    """Make the calling thread a better real-time citizen, where the OS lets it.
-
-    1 ns timer slack (the default 50 µs makes short sleeps late), and SCHED_FIFO priority
-    for this thread only when permitted (root): on a loaded machine a normal-priority
-    thread can wait tens of milliseconds for a core, longer than the setpoint lookahead.
-    The interpreter's GIL switch interval drops to 1 ms so the thread gets the GIL back
-    soon after it wakes.
-    """
-    import os
-    import sys
-
-    sys.setswitchinterval(0.001)
-    try:
-        ctypes.CDLL("libc.so.6").prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
-    except OSError:
-        pass
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-    except (AttributeError, OSError):
-        pass

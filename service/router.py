@@ -18,7 +18,7 @@ import threading
 
 import zenoh
 
-from service.network import config_from_args
+from service.network import config_from_args, open_session
 
 log = logging.getLogger("prrs.router")
 
@@ -48,7 +48,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
         print(f"zenoh router {session.zid()} listening on {endpoints}", flush=True)
         while not done.is_set():

@@ -11,8 +11,10 @@ stall for up to ~70 ms now and then. So that a stall of the *simulation* does no
 as a tracking error of the robot, the physics advances only over time its setpoints
 cover, and waits (up to the watchdog timeout) for late ones: plant time may then lag the
 wall clock briefly and catches up. Lateness is not hidden: every setpoint that arrives
-after its timestamp is counted, and the count is published with the feedback
-(``late_samples``); the service benchmark reports it.
+after its timestamp is counted and published with the feedback (``late_samples``), and
+so are those of them that a host stall explains (``late_in_host_stalls``, with the
+stalls a witness process saw: :mod:`service.stalls`). Both are counted 0.1 s after the
+setpoint arrived, once the witness has reported the stalls up to then.
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from control.errors import PrrsError
 from control.plant import DriveSamples, MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
-from service.node import _set_timer_slack
 from service.protocol import encode, keys
+from service.realtime import realtime_thread
+from service.stalls import StallWitness, late_by_stall
 
 log = logging.getLogger("prrs.sim")
 
@@ -44,6 +47,10 @@ class SimConfig:
     period: float = 1e-3  # feedback period [s]
     watchdog_timeout: float = 0.15  # [s] without a covering setpoint: brake
     start: Pose | None = None  # where the robot is when the node starts (default home)
+    # How late setpoints are told late by host stalls: see service.stalls.late_by_stall.
+    stall_window: float = 0.020
+    stall_recovery: float = 0.030
+    stall_grace: float = 0.010
 
 
 class SimulatedDrives:
@@ -67,6 +74,9 @@ class SimulatedDrives:
         self._stop = threading.Event()
         self.rejected = 0
         self.late_samples = 0  # setpoints that arrived after their own timestamp
+        self.late_in_host_stalls = 0  # of them, those a host stall explains
+        self._late: list[tuple[float, float]] = []  # (due, arrived), not yet classified
+        self.witness = StallWitness()
         self._pub = session.declare_publisher(self.keys["feedback"])
         self._sub = session.declare_subscriber(self.keys["cmd"], self._on_cmd)
         self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
@@ -78,8 +88,10 @@ class SimulatedDrives:
         self._stop.set()
         self._thread.join(timeout=2.0)
         self._sub.undeclare()
+        self.witness.close()
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
+        arrived = time.monotonic()
         try:
             msg = json.loads(sample.payload.to_bytes())
             rows = msg["samples"]
@@ -94,7 +106,7 @@ class SimulatedDrives:
             log.warning("malformed setpoints ignored: %s", exc)
             return
         with self._lock:
-            self.late_samples += int(np.sum(batch.t < time.monotonic()))
+            self._late.extend((float(t), arrived) for t in batch.t[batch.t < arrived])
             if self.plant.braked:
                 meas = self.plant.measure()
                 still = np.abs(batch.qd).max() == 0.0
@@ -109,8 +121,23 @@ class SimulatedDrives:
                 self.rejected += 1
                 log.warning("setpoints refused: %s", exc)
 
+    def _classify_late(self, now: float) -> None:
+        """Count the late setpoints that arrived over 0.1 s ago (see the module docstring)."""
+        ready = [x for x in self._late if x[1] < now - 0.1]
+        if not ready:
+            return
+        self._late = self._late[len(ready) :]  # appended in order of arrival
+        due, arrived = np.asarray(ready).T
+        stalled = late_by_stall(
+            due, arrived, self.witness.stalls(),
+            window=self.cfg.stall_window, recovery=self.cfg.stall_recovery,
+            grace=self.cfg.stall_grace,
+        )  # fmt: skip
+        self.late_samples += len(ready)
+        self.late_in_host_stalls += int(stalled.sum())
+
     def _run(self) -> None:
-        _set_timer_slack()
+        realtime_thread()
         next_t = time.monotonic()
         while not self._stop.is_set():
             with self._lock:
@@ -118,8 +145,14 @@ class SimulatedDrives:
                 covered = self.plant.covered_until
                 if not self.plant.braked and covered < target < covered + self.cfg.watchdog_timeout:
                     target = max(self.plant.now, covered)  # wait for the late setpoints
+                was_braked = self.plant.braked
                 self.plant.advance(target)
+                if self.plant.braked and not was_braked:
+                    log.warning(
+                        "drives braked at t = %.3f: %s", self.plant.now, self.plant.brake_reason
+                    )
                 self.plant.clear_history()
+                self._classify_late(next_t)
                 m = self.plant.measure()
                 braked = self.plant.braked
                 p, R = self.plant.pose()
@@ -131,6 +164,9 @@ class SimulatedDrives:
                 "qd": m.qd.tolist(),
                 "braked": braked,
                 "late_samples": self.late_samples,
+                "late_in_host_stalls": self.late_in_host_stalls,
+                "host_stalls": self.witness.count,
+                "host_stall_longest": self.witness.longest,
                 "true_position": p.tolist(),
                 "true_rotation": R.ravel().tolist(),
             }

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -96,6 +97,27 @@ def test_garbage_feedback_trips_a_fault(tmp_path: Path) -> None:
         s.close()
 
 
+def test_a_jump_in_feedback_trips_following_error(tmp_path: Path) -> None:
+    """One feedback sample whose slider 3 jumps 10 mm (a glitching encoder) among the
+    drives' good ones: the service checks every sample, so it reports following_error on
+    slider 3 and stops."""
+    s = LocalStack(tmp_path)
+    try:
+        with s._lock:
+            fb = dict(s.feedback[-1])
+        q = list(fb["q"])
+        q[2] += 0.010
+        pub = s.session.declare_publisher(s.keys["feedback"])
+        pub.put(json.dumps({"t": fb["t"], "q": q, "qd": fb["qd"], "braked": False}).encode())
+        fault = s.wait_event("fault", timeout=5)
+        assert fault["detail"]["code"] == "following_error"
+        assert fault["detail"]["slider"] == 3
+        assert abs(fault["detail"]["error"] - 0.010) < 1e-3
+        s.wait_event("stopped", timeout=5)
+    finally:
+        s.close()
+
+
 def test_service_restart_after_a_kill_starts_safe_and_moves_only_after_reset(
     tmp_path: Path,
 ) -> None:
@@ -156,5 +178,88 @@ def test_a_client_that_dies_mid_request_harms_nothing(tmp_path: Path) -> None:
             s.client.wait(e["motion_id"], timeout=10)
         r = s.client.move(list(ROBOT.home.position))
         assert s.client.wait(r["motion_id"], timeout=10)["event"] == "motion_finished"
+    finally:
+        s.close()
+
+
+def _moves_home(stack: LocalStack) -> None:
+    r = stack.client.move(list(ROBOT.home.position))
+    assert stack.client.wait(r["motion_id"], timeout=10)["event"] == "motion_finished"
+    time.sleep(0.5)  # settled, and the feedback that shows it has come
+    p, _ = stack.true_pose()
+    assert np.linalg.norm(p - ROBOT.home.position) < 1e-4
+
+
+def _freeze(stack: LocalStack, which: str, seconds: float) -> None:
+    """Stop a process of the stack for a while (SIGSTOP … SIGCONT): a stalled process."""
+    p = stack.procs[which]
+    p.send_signal(signal.SIGSTOP)
+    time.sleep(seconds)
+    p.send_signal(signal.SIGCONT)
+
+
+def test_drives_braked_mid_motion_are_taken_over_where_they_stand_on_reset(
+    tmp_path: Path,
+) -> None:
+    """The service stalls for 0.5 s mid-motion (SIGSTOP): no setpoints, so the drives'
+    watchdog brakes wherever the robot is. The service sees the braked drives (fault
+    drives_braked) and stops; reset takes over from where the drives stand (they re-enable
+    on a hold there) and the next motion runs."""
+    s = LocalStack(tmp_path)
+    try:
+        s.client.move([0.0, 0.15, -0.12])
+        time.sleep(0.3)
+        _freeze(s, "serve", 0.5)
+        fault = s.wait_event("fault", timeout=5)
+        assert fault["detail"]["code"] in ("drives_braked", "feedback_lost")
+        s.wait_event("stopped", timeout=5)
+        with s._lock:
+            fb = s.feedback[-1]
+        assert fb["braked"]
+        assert abs(fb["true_position"][1] - 0.15) > 0.01  # braked on the way, not at the end
+        time.sleep(0.5)
+        assert s.client.reset()["cleared"] is not None
+        time.sleep(0.5)
+        with s._lock:
+            assert not s.feedback[-1]["braked"]  # the drives took the hold and re-enabled
+        status = s.client.status()
+        assert np.abs(np.subtract(status["q"], status["q_cmd"])).max() < 1e-3
+        _moves_home(s)
+    finally:
+        s.close()
+
+
+def test_link_drop_through_a_router_brakes_and_recovers_after_reset(tmp_path: Path) -> None:
+    """Service, drives and clients all connect through a router process. The router dies
+    mid-motion: the drives get no setpoints and brake, the service gets no feedback and
+    faults (feedback_lost). A router comes back on the same endpoint: everyone reconnects,
+    status shows the latched fault, reset takes over from where the drives stand, and the
+    robot moves again."""
+    s = LocalStack(tmp_path, router=True)
+    try:
+        s.client.move([0.0, 0.15, -0.12])
+        time.sleep(0.3)
+        s.kill("router")
+        time.sleep(1.0)
+        s.start("router")
+        deadline = time.monotonic() + 30
+        status: dict[str, object] = {}
+        while time.monotonic() < deadline:  # the sessions reconnect on their own
+            try:
+                status = s.client.status()
+                break
+            except Exception:
+                time.sleep(0.5)
+        assert status.get("fault") is not None, status
+        assert status["fault"]["code"] in ("feedback_lost", "drives_braked")  # type: ignore[index]
+        time.sleep(1.0)  # feedback flows again
+        with s._lock:
+            fb = s.feedback[-1]
+        assert fb["braked"] and time.monotonic() - fb["_received"] < 0.5
+        s.client.reset()
+        time.sleep(0.5)
+        with s._lock:
+            assert not s.feedback[-1]["braked"]
+        _moves_home(s)
     finally:
         s.close()

@@ -149,6 +149,32 @@ def test_bad_requests_get_their_code_and_change_nothing(stack: Stack) -> None:
     assert stack.client.status()["mode"] == "idle"
 
 
+def test_a_wildcard_query_moves_nothing(stack: Stack) -> None:
+    """A motion body sent to prrs/<id>/* reaches every queryable at once: motion, check
+    and reset answer invalid_request (only on their exact key), stop and status (always
+    safe) answer as usual, no motion starts and the stream holds still."""
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    with stack._lock:
+        n_events = len(stack.events)
+    target = np.add(ROBOT.home.position, [0.0, 0.05, 0.0]).tolist()
+    body = json.dumps({"kind": "ptp", "target": {"position": target}}).encode()
+    ns = stack.keys["status"].rsplit("/", 1)[0]
+    replies = list(stack.session.get(f"{ns}/*", payload=body, timeout=5.0))
+    answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+    assert len(answers) == len(replies) == 5
+    errors = [a["error"] for a in answers if not a["ok"]]
+    assert len(errors) == 3 and {e["code"] for e in errors} == {"invalid_request"}
+    assert sum(1 for a in answers if a["ok"] and "mode" in a) == 1  # the status reply
+    assert sum(1 for a in answers if a["ok"] and "duration" in a) == 1  # the stop's
+    time.sleep(0.3)
+    with stack._lock:
+        assert not [e for e in stack.events[n_events:] if e["event"] == "motion_started"]
+    st = stack.stream()
+    window = st["t"] >= t0
+    assert np.abs(st["qd"][window]).max() == 0.0
+
+
 def test_losing_feedback_mid_motion_stops_with_a_fault(fresh: Stack) -> None:
     """Killing the drives' node mid-motion: the service stops, reports a feedback_lost
     fault, refuses motion until reset."""
