@@ -278,8 +278,10 @@ def _plan(
         coords = _sample(rk, t)
         axis = xt[3:] - x0[3:]
         # From rest, phase synchronization keeps φ on the axis of the target rotation.
-        collinear = start.at_rest_now and not stop and bool(
-            np.allclose(np.cross(coords[0][:, 3:], axis), 0.0, atol=1e-14)
+        collinear = (
+            start.at_rest_now
+            and not stop
+            and bool(np.allclose(np.cross(coords[0][:, 3:], axis), 0.0, atol=1e-14))
         )
         pos, R, tw, ac, jk = _platform_motion(*coords, start.rotation, collinear=collinear)
         traj = build_trajectory(
