@@ -244,6 +244,39 @@ def plan_ptp(
     require_reachable(
         inverse_kinematics(robot, np.array(target.position), target.rotation), what="target"
     )
+    try:
+        return _plan_to(robot, start, target, speed, dt, model)
+    except LimitViolationError:
+        if start.at_rest_now:
+            raise
+    # From some moving states no time scaling of the synchronized retarget keeps the
+    # platform's norm limits: the start's own acceleration already fills the share of a
+    # coordinate that the new direction needs too. Then brake to rest on the way and go
+    # from there: slower, but continuous and inside every limit.
+    stop = plan_stop(robot, start, dt=dt, model=model)
+    move = _plan_to(robot, stop.state(len(stop.t) - 1), target, speed, dt, model)
+    t = np.round(np.concatenate([stop.t, stop.t[-1] + move.t[1:]]), 12)
+
+    def joined(a: Array, b: Array) -> Array:
+        return np.concatenate([a, b[1:]])
+
+    traj = build_trajectory(
+        robot, "ptp", t, joined(stop.position, move.position),
+        joined(stop.rotation, move.rotation), joined(stop.twist, move.twist),
+        joined(stop.accel, move.accel), joined(stop.jerk, move.jerk), model=model,
+        info={**move.info, "via_stop": round(stop.duration, 9)},
+    )  # fmt: skip
+    if traj.limits.violations():  # both parts kept them: only rounding could
+        raise LimitViolationError(
+            f"could not keep the limits {traj.limits.violations()} even braking first",
+            ratios=traj.limits.ratios,
+        )
+    return traj
+
+
+def _plan_to(
+    robot: Robot, start: PlatformState, target: Pose, speed: float, dt: float, model: str
+) -> Trajectory:
     R0 = start.rotation
     x0 = np.concatenate([start.position, np.zeros(3)])
     xt = np.concatenate([target.position, log_so3(target.rotation @ R0.T)])

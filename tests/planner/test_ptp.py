@@ -102,6 +102,38 @@ def test_retarget_keeps_position_velocity_acceleration_continuous(
     ).max() <= ROBOT.limits.slider.velocity * DT * (1 + 1e-6)
 
 
+def test_a_retarget_no_time_scaling_can_fix_brakes_first_and_keeps_every_limit() -> None:
+    """A state found by random search (26 of 1232 random retargets were refused before):
+    moving at 0.5 m/s along y while rotating, retargeted down and back in y. The
+    synchronized retarget breaks the platform acceleration norm for every time scale (the
+    start's own acceleration fills y's share); the planner brakes to rest on the way and
+    goes from there: it starts exactly in the state, keeps every limit, ends on target."""
+    from control.screws import exp_so3
+
+    rot = exp_so3(np.array([[-0.05819769450472964, -0.008987066964791394, 0.00239000272906034]]))
+    start = PlatformState(
+        np.array([-0.009921878944173011, -0.012748549718512275, -0.15049809999252972]),
+        rot[0],
+        np.array([-0.0684352643956915, 0.49177286390193176, -0.051640304189498304,
+                  -0.033670571403234796, 0.3285575190199173, 0.37925434084320353]),
+        np.array([-0.024676671390100796, 0.1773254983119601, -0.018620675001722126,
+                  -0.012141074245442099, 0.11847263251183904, 0.13675310272997532]),
+    )  # fmt: skip
+    target = Pose(
+        (-0.02562225674026245, -0.08754537948240647, -0.16364762054361748),
+        (-0.06434906741583855, -0.0031127493632762404, -0.07105315507115384),
+    )
+    traj = plan_ptp(ROBOT, start, target)
+    assert traj.info["via_stop"] > 0
+    assert traj.limits.ok, traj.limits.violations()
+    np.testing.assert_allclose(traj.position[0], start.position, atol=1e-15)
+    np.testing.assert_allclose(traj.twist[0], start.twist, atol=1e-12)
+    np.testing.assert_allclose(traj.accel[0], start.accel, atol=1e-9)
+    np.testing.assert_allclose(traj.position[-1], target.position, atol=1e-9)
+    assert np.abs(traj.twist[-1]).max() < 1e-9
+    assert np.abs(np.diff(traj.t) - DT).max() < 1e-9  # one grid across the junction
+
+
 @settings(max_examples=15, deadline=None)
 @given(targets(), targets(), st.floats(0.05, 0.95))
 def test_stop_from_any_state_ends_at_rest_within_limits(a: Pose, b: Pose, when: float) -> None:
