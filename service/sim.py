@@ -6,10 +6,12 @@ publishes ``{ns}/feedback`` every control period. Like a real drive it brakes by
 when no setpoint covers the present for longer than its watchdog timeout, and stays braked
 until a setpoint arrives that holds still where the sliders are (re-enable).
 
-A real drive runs in hard real time; this one runs on a shared machine whose processes
-stall for up to ~70 ms now and then. So that a stall of the *simulation* does not show up
-as a tracking error of the robot, the physics advances only over time its setpoints
-cover, and waits (up to the watchdog timeout) for late ones: plant time may then lag the
+A real drive runs in hard real time; this one runs on a shared machine that stands still
+for 10-260 ms now and then (service/stalls.py). So that a stall of the *simulation* does
+not show up as a tracking error of the robot, the physics advances only over time its
+setpoints cover, and waits for late ones up to the watchdog timeout, not counting the
+time its own loop stood still (while the whole machine stands, no setpoint can come: a
+real drive's watchdog would not have seen that time pass). Plant time may then lag the
 wall clock briefly and catches up. Lateness is not hidden: every setpoint that arrives
 after its timestamp is counted and published with the feedback (``late_samples``), and
 so are those of them that a host stall explains (``late_in_host_stalls``, with the
@@ -23,6 +25,7 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +80,7 @@ class SimulatedDrives:
         self.late_in_host_stalls = 0  # of them, those a host stall explains
         self._late: list[tuple[float, float]] = []  # (due, arrived), not yet classified
         self.witness = StallWitness()
+        self._gaps: deque[tuple[float, float]] = deque(maxlen=1000)  # (from, to) of _run's
         self._pub = session.declare_publisher(self.keys["feedback"])
         self._sub = session.declare_subscriber(self.keys["cmd"], self._on_cmd)
         self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
@@ -136,14 +140,25 @@ class SimulatedDrives:
         self.late_samples += len(ready)
         self.late_in_host_stalls += int(stalled.sum())
 
+    def _stood_still(self, since: float) -> float:
+        """How long this loop did not run since ``since`` [s] (its own gaps)."""
+        return sum(b - max(a, since) for a, b in self._gaps if b > since)
+
     def _run(self) -> None:
         realtime_thread()
-        next_t = time.monotonic()
+        next_t = last = time.monotonic()
         while not self._stop.is_set():
+            now = time.monotonic()
+            if now - last > self.cfg.period + 0.005:  # this loop was held up: note how long
+                self._gaps.append((last + self.cfg.period, now))
+            last = now
             with self._lock:
                 target = next_t
                 covered = self.plant.covered_until
-                if not self.plant.braked and covered < target < covered + self.cfg.watchdog_timeout:
+                # The watchdog counts only time this loop ran: a real drive never stands
+                # still, and while the whole machine does, no setpoint can come.
+                patience = self.cfg.watchdog_timeout + self._stood_still(covered)
+                if not self.plant.braked and covered < target < covered + patience:
                     target = max(self.plant.now, covered)  # wait for the late setpoints
                 was_braked = self.plant.braked
                 self.plant.advance(target)
