@@ -33,7 +33,8 @@ from control.pose import Pose
 from control.robot import Robot
 from planner.path import TermTable, build_path, plan_path_detailed, sample_trajectory
 from planner.ptp import plan_ptp
-from planner.retime import QPStats, jerk_limited, limit_bounds, planning_factors, toppra_profile
+from planner.retime import QPStats, jerk_limited, planning_factors
+from planner.toppra_profile import limit_bounds, toppra_profile
 from planner.trajectory import PlatformState
 
 DEG = np.pi / 180

@@ -48,17 +48,8 @@ from control.rates import chain_rates
 from control.robot import Robot
 from control.screws import exp_so3, log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner.limits import slider_jerk
-from planner.retime import (
-    PathDerivatives,
-    QPStats,
-    SpeedProfile,
-    ToppraProfile,
-    jerk_limited,
-    limit_bounds,
-    planning_factors,
-    tighten,
-    toppra_profile,
-)
+from planner.retime import QPStats, SpeedProfile, jerk_limited, planning_factors, tighten
+from planner.toppra_profile import PathDerivatives, ToppraProfile, limit_bounds, toppra_profile
 from planner.trajectory import Trajectory, build_trajectory
 
 Array = NDArray[np.float64]
