@@ -68,6 +68,61 @@ def test_a_sudden_external_force_trips_following_error_and_stops(tmp_path: Path)
         s.close()
 
 
+def _max_following_error(stack: LocalStack, since: int) -> float:
+    with stack._lock:
+        errs = [np.abs(m["following_error"]).max() for m in stack.states[since:]
+                if m["following_error"]]  # fmt: skip
+    return float(max(errs))
+
+
+def test_an_unknown_15_kg_payload_is_carried_with_a_larger_following_error(
+    tmp_path: Path,
+) -> None:
+    """15 kg on the platform that the feedforward model does not know: the drives' loops
+    carry it; the move finishes, the following error grows (measured 0.48 mm against
+    0.22 mm without) but stays under the 5 mm limit, and the platform ends within 0.3 mm
+    of the target (the drives' stiffness against the unmodelled weight)."""
+    s = LocalStack(tmp_path, sim_args=("--payload", "15"))
+    try:
+        n0 = len(s.states)
+        target = np.add(ROBOT.home.position, [0.0, 0.1, 0.02])
+        r = s.client.move(target.tolist())
+        assert s.client.wait(r["motion_id"], timeout=10)["event"] == "motion_finished"
+        time.sleep(0.8)
+        assert s.client.status()["fault"] is None
+        assert 0.25e-3 < _max_following_error(s, n0) < 5e-3
+        p, _ = s.true_pose()
+        assert np.linalg.norm(p - target) < 3e-4
+        _ends_at_rest_inside_limits(s, settle=1.5)  # the drives' integral creeps back
+    finally:
+        s.close()
+
+
+def test_an_unknown_15_kg_payload_trips_a_tight_following_error_limit(tmp_path: Path) -> None:
+    """The same 15 kg against a 0.35 mm following-error limit (the move without payload
+    stays under 0.22 mm): the service reports following_error and stops, the robot ends at
+    rest inside its limits, and motion is refused until reset. (From 20 kg on, the drives'
+    loops, tuned for the robot without payload, ring for seconds after the stop: see the
+    README.)"""
+    s = LocalStack(tmp_path, sim_args=("--payload", "15"),
+                   serve_args=("--following-error-limit", "0.00035"))  # fmt: skip
+    try:
+        try:
+            r = s.client.move(np.add(ROBOT.home.position, [0.0, 0.1, 0.02]).tolist())
+            s.client.wait(r["motion_id"], timeout=10)
+        except Exception:  # the fault may land before the reply
+            pass
+        fault = s.wait_event("fault", timeout=10)
+        assert fault["detail"]["code"] == "following_error"
+        s.wait_event("stopped", timeout=10)
+        _ends_at_rest_inside_limits(s, settle=2.0)
+        with pytest.raises(Exception) as err:
+            s.client.move(list(ROBOT.home.position))
+        assert getattr(err.value, "code", None) == "fault_active"
+    finally:
+        s.close()
+
+
 def test_saturating_drives_trip_and_stop(tmp_path: Path) -> None:
     """Drives limited to 45 N: holding at home takes ~33 N, at the target ~71 N. On the way
     the drives saturate, fall behind and brake (their overload protection, a mechanical
