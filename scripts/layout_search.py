@@ -17,25 +17,11 @@ import itertools
 import numpy as np
 from scipy.optimize import differential_evolution
 
+from control.pose import matrix_from_rpy
+
 RAIL_Y = (np.arange(6) - 2.5) * 0.195
 RAIL_Z = np.array([0.0, 0.026, 0.0, 0.026, 0.0, 0.026])
 ROD = 0.320
-
-
-def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
-    r, p, y = rpy[..., 0], rpy[..., 1], rpy[..., 2]
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    R = np.empty((*rpy.shape[:-1], 3, 3))
-    R[..., 0, 0] = cy * cp
-    R[..., 0, 1] = cy * sp * sr - sy * cr
-    R[..., 0, 2] = cy * sp * cr + sy * sr
-    R[..., 1, 0] = sy * cp
-    R[..., 1, 1] = sy * sp * sr + cy * cr
-    R[..., 1, 2] = sy * sp * cr - cy * sr
-    R[..., 2, 0] = -sp
-    R[..., 2, 1] = cp * sr
-    R[..., 2, 2] = cp * cr
-    return R
 
 
 def pose_set(home_z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +42,7 @@ def pose_set(home_z: float) -> tuple[np.ndarray, np.ndarray]:
 
 def evaluate(joints: np.ndarray, sign: np.ndarray, home_z: float, min_gap: float):
     pos, rpy = pose_set(home_z)
-    R = rpy_matrix(rpy)
+    R = matrix_from_rpy(rpy)
     Rj = np.einsum("nij,kj->nki", R, joints)  # (N,6,3) platform-centre → joint
     A = pos[:, None, :] + Rj
     dy, dz = A[..., 1] - RAIL_Y, A[..., 2] - RAIL_Z
