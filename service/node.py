@@ -32,7 +32,7 @@ from control.kinematics import forward_kinematics
 from control.robot import Robot
 from planner.ptp import plan_stop
 from planner.request import MotionRequest, parse_request
-from planner.trajectory import PlatformState, Trajectory
+from planner.trajectory import PlatformState
 from service.guard import Guard
 from service.planning import PlannerProcess
 from service.protocol import (
@@ -222,9 +222,7 @@ class MotionService:
             )
         return self.timeline
 
-    def _plan_from(
-        self, req: MotionRequest, t_start: float, tl: Timeline, planner: PlannerProcess
-    ) -> Trajectory:
+    def _start_state(self, req: MotionRequest, t_start: float, tl: Timeline) -> PlatformState:
         with self._lock:
             state = tl.state_at(t_start)
         if req.kind == "path" and not state.at_rest_now:
@@ -232,14 +230,14 @@ class MotionService:
                 "a path starts at rest: stop the running motion first, or send a ptp move",
                 field="kind",
             )
-        return planner.plan(req, state)
+        return state
 
     def _check(self, body: bytes) -> dict[str, Any]:
         req = parse_request(body, allow_start=False)
         tl = self._require_ready()
         t_start = tl.grid(self.now() + self.cfg.splice_margin)
-        traj = self._plan_from(req, t_start, tl, self._checker)
-        out = {"ok": True, **traj.summary()}
+        # Only the summary comes back: a check's trajectory is never played.
+        out = {"ok": True, **self._checker.summary(req, self._start_state(req, t_start, tl))}
         if req.tag is not None:
             out["tag"] = req.tag
         return out
@@ -258,7 +256,7 @@ class MotionService:
                         s for s in tl.segments if s.start > t_start
                     ]
                 idle_from = t_start if resting else None
-                traj = self._plan_from(req, t_start, tl, self._planner)
+                traj = self._planner.plan(req, self._start_state(req, t_start, tl))
                 self._plan_times.append(time.perf_counter() - began)
                 with self._lock:
                     if self._epoch != epoch:
@@ -451,11 +449,23 @@ class MotionService:
             )
 
     def _commanded_q(self, t: float) -> np.ndarray | None:
-        """The setpoint the drives had at time t (from what was sent), if still known."""
+        """The commanded slider positions at time t, interpolated between the setpoints
+        sent around it (the last one after the end), if still known.
+
+        Interpolated, not the setpoint last in force: feedback comes at the drives' own
+        clock phase, up to 1 ms after a setpoint's time, and at 0.5 m/s a zero-order hold
+        would report up to 0.5 mm of following error the robot does not have (measured:
+        ~1 µm or ~400 µm from one start of the drives to the next)."""
         with self._lock:
+            later = None
             for ts, q, _, _ in reversed(self._sent):
                 if ts <= t + 1e-9:
-                    return q
+                    if later is None or later[0] - ts > 1.5 * self.cfg.dt:
+                        return q  # the newest, or a rewind left a gap: no neighbour
+                    w = (t - ts) / (later[0] - ts)
+                    out: np.ndarray = q + w * (later[1] - q)
+                    return out
+                later = (ts, q)
         return None
 
     # ---- the streaming thread --------------------------------------------------------

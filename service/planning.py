@@ -16,6 +16,7 @@ import dataclasses
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,10 @@ def _plan(request: MotionRequest, start: PlatformState) -> Trajectory:
     return dataclasses.replace(traj, ik=None)
 
 
+def _summary(request: MotionRequest, start: PlatformState) -> dict[str, object]:
+    return _plan(request, start).summary()
+
+
 def _ready() -> bool:
     return True
 
@@ -75,8 +80,18 @@ class PlannerProcess:
         """The trajectory of ``request`` from ``start``; raises what the planner raises
         (:class:`~control.errors.PrrsError` subclasses), or
         :class:`~control.errors.PlanningFailedError` if the worker died (it restarts)."""
+        result: Trajectory = self._call(_plan, request, start)
+        return result
+
+    def summary(self, request: MotionRequest, start: PlatformState) -> dict[str, object]:
+        """Only :meth:`Trajectory.summary` of the plan (a check): a few hundred bytes back
+        instead of the whole trajectory (about 0.6 kB per sample)."""
+        result: dict[str, object] = self._call(_summary, request, start)
+        return result
+
+    def _call(self, fn: Any, *args: Any) -> Any:
         try:
-            return self._pool.submit(_plan, request, start).result()
+            return self._pool.submit(fn, *args).result()
         except BrokenProcessPool:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = self._start()

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -71,7 +72,12 @@ class SimulatedDrives:
         base = plant_config or PlantConfig()
         pc = PlantConfig(**{**base.__dict__, "watchdog_timeout": self.cfg.watchdog_timeout})
         self.plant = MujocoPlant(robot, pc)
-        self.plant.reset(self.cfg.start or robot.home, t0=time.monotonic())
+        # The drives' clock on the setpoints' 1 ms grid, as a drive synchronizes to its
+        # master's distributed clock: a plant stepping at another phase plays each setpoint
+        # up to half a period early or late (measured: ~100 µm of following error at
+        # 0.5 m/s, against ~1 µm on the grid).
+        t0 = math.ceil(time.monotonic() / self.cfg.period) * self.cfg.period
+        self.plant.reset(self.cfg.start or robot.home, t0=t0)
         self.keys = keys(robot_id)
         self._lock = threading.Lock()
         self._stop = threading.Event()

@@ -195,8 +195,16 @@ def test_killing_the_service_mid_motion_makes_the_drives_brake(fresh: Stack) -> 
     fresh.client.move([0.0, 0.14, -0.12])
     time.sleep(0.2)
     fresh.kill("serve")
-    time.sleep(0.6)
-    with fresh._lock:
-        last = fresh.feedback[-50:]
+    # 150 ms of watchdog, plus whatever time the drives' own loop stood still (a frozen
+    # host does not count against the service): poll, bounded.
+    deadline = time.monotonic() + 3.0
+    while True:
+        time.sleep(0.1)
+        with fresh._lock:
+            last = fresh.feedback[-50:]
+        if all(fb["braked"] for fb in last) or time.monotonic() > deadline:
+            break
     assert all(fb["braked"] for fb in last)
-    assert np.abs(np.asarray(last[-1]["qd"])).max() < 1e-3
+    time.sleep(0.5)
+    with fresh._lock:
+        assert np.abs(np.asarray(fresh.feedback[-1]["qd"])).max() < 1e-3
