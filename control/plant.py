@@ -349,8 +349,8 @@ class MujocoPlant:
 
         The joints come from our inverse kinematics (so every loop is closed to rounding),
         velocities are zero, the noise generator restarts from the seed and the recorded
-        history is cleared. Until the first command the drives hold the reset sliders
-        with zero feedforward, and the watchdog counts from ``t0``.
+        history is cleared. Until the first command the drives stand on their brakes at
+        the reset sliders, and the watchdog arms with that command.
 
         Raises :class:`~control.errors.UnreachableError` for a pose the robot cannot take.
         """
@@ -535,26 +535,31 @@ class MujocoPlant:
                 since = qu.t[qu.cursor] + cfg.control_period
                 if t_mid - since > cfg.watchdog_timeout + tol:
                     self.brake(f"watchdog: no setpoint for {t_mid - since:.3f} s")
-            if self._braked:
-                ref, ff = self._brake_target, zero6
+            # Until its first command a drive stands on its brake, as drives power up: it
+            # does not sag under the platform's weight, and no integral winds up that the
+            # first command's feedforward would then have to undo (measured: a 0.5 mm sag
+            # and a 0.37 mm following error on the first move when holding with the motor).
+            holding = self._braked or not active
+            if holding:
+                ref, ff = (self._brake_target if self._braked else self._hold[0]), zero6
                 tau = drive_pd(ref, zero6, zero6, q, qd, self._brake_gains)
             else:
-                x = qu.x[qu.cursor] if active else self._hold
+                x = qu.x[qu.cursor]
                 ref, ff = x[0], x[3]
                 if use_integral:
                     tau = drive_pd(ref, x[1], ff, q, qd, gains, integral=self._integral)
                 else:
                     tau = drive_pd(ref, x[1], ff, q, qd, gains)
             # A braked drive holds with its mechanical brake, which is stronger than the motor.
-            cap = self._brake_force if self._braked else limit
+            cap = self._brake_force if holding else limit
             force = np.clip(tau, -cap, cap)
             sat = force != tau
             # Like a real drive's overload protection: saturated for too long, it brakes.
             self._saturated_for = np.where(sat, self._saturated_for + dt, 0.0)
-            if not self._braked and self._saturated_for.max() > cfg.saturation_timeout:
+            if not holding and self._saturated_for.max() > cfg.saturation_timeout:
                 i = int(np.argmax(self._saturated_for))
                 self.brake(f"overload: drive {i + 1} saturated for {self._saturated_for[i]:.3f} s")
-            if use_integral and not self._braked:
+            if use_integral and not holding:
                 # Conditional integration (anti-windup): a saturated drive stops integrating
                 # the error that pushes it further into its limit.
                 e = ref - q

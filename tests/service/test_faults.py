@@ -79,9 +79,9 @@ def test_an_unknown_15_kg_payload_is_carried_with_a_larger_following_error(
     tmp_path: Path,
 ) -> None:
     """15 kg on the platform that the feedforward model does not know: the drives' loops
-    carry it; the move finishes, the following error grows (measured 0.48 mm against
-    0.22 mm without) but stays under the 5 mm limit, and the platform ends within 0.3 mm
-    of the target (the drives' stiffness against the unmodelled weight)."""
+    carry it; the move finishes, the following error grows (measured 0.37-0.38 mm against
+    ~1 µm without) but stays under the 5 mm limit, and the platform ends within 0.3 mm of
+    the target (the drives' stiffness against the unmodelled weight)."""
     s = LocalStack(tmp_path, sim_args=("--payload", "15"))
     try:
         n0 = len(s.states)
@@ -99,13 +99,13 @@ def test_an_unknown_15_kg_payload_is_carried_with_a_larger_following_error(
 
 
 def test_an_unknown_15_kg_payload_trips_a_tight_following_error_limit(tmp_path: Path) -> None:
-    """The same 15 kg against a 0.35 mm following-error limit (the move without payload
-    stays under 0.22 mm): the service reports following_error and stops, the robot ends at
+    """The same 15 kg against a 0.2 mm following-error limit (the move without payload
+    stays within ~1 µm): the service reports following_error and stops, the robot ends at
     rest inside its limits, and motion is refused until reset. (From 20 kg on, the drives'
     loops, tuned for the robot without payload, ring for seconds after the stop: see the
     README.)"""
     s = LocalStack(tmp_path, sim_args=("--payload", "15"),
-                   serve_args=("--following-error-limit", "0.00035"))  # fmt: skip
+                   serve_args=("--following-error-limit", "0.0002"))  # fmt: skip
     try:
         try:
             r = s.client.move(np.add(ROBOT.home.position, [0.0, 0.1, 0.02]).tolist())
