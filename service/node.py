@@ -104,8 +104,11 @@ class MotionService:
         self._pending_fault: tuple[str, str, dict[str, Any]] | None = None
         self._drives_braked = False  # as the drives last reported (trip on the edge only)
         self._epoch = 0  # counts stops: a motion planned across a stop is not started
-        # Recent planning times [s]: a replacement starts at least twice the slowest of them
-        # after its request, so that it is ready before its first sample is due.
+        # Recent ptp planning times [s]: a replacement starts twice their upper quartile
+        # after its request, so that it is ready before its first sample is due; a plan that
+        # is late anyway is retried further ahead. Not the slowest: one plan caught in a
+        # host freeze (~0.3 s) made every retarget after it start 0.6 s late. Paths start
+        # from rest only, as soon as they are planned, and do not count.
         self._plan_times: deque[float] = deque(maxlen=20)
         # Observers' messages (state, events) are dropped on a congested link rather than
         # hold up the streaming thread. Setpoints keep zenoh's defaults: sent express with
@@ -248,7 +251,8 @@ class MotionService:
             tl = self._require_ready()
             epoch = self._epoch
             for attempt in range(4):  # a late plan is retried, each time further ahead
-                margin = max(self.cfg.splice_margin, 2.0 * max(self._plan_times, default=0.0))
+                typical = float(np.percentile(self._plan_times, 75)) if self._plan_times else 0.0
+                margin = max(self.cfg.splice_margin, 2.0 * typical)
                 t_start = tl.grid(self.now() + margin * (1 + attempt))
                 began = time.perf_counter()
                 with self._lock:  # holding still, with nothing else planned after?
@@ -257,7 +261,9 @@ class MotionService:
                     ]
                 idle_from = t_start if resting else None
                 traj = self._planner.plan(req, self._start_state(req, t_start, tl))
-                self._plan_times.append(time.perf_counter() - began)
+                took = time.perf_counter() - began
+                if req.kind == "ptp":  # retargets of a moving robot are ptp moves
+                    self._plan_times.append(took)
                 with self._lock:
                     if self._epoch != epoch:
                         raise PlanningFailedError(
@@ -268,7 +274,11 @@ class MotionService:
                         # From rest the plan does not depend on when it starts: start it
                         # as soon as possible after planning, however long that took (the
                         # first samples go out at once, well before they are due).
-                        t_start = max(t_start, tl.grid(self.now() + self.cfg.lookahead / 2))
+                        # Not before the timeline comes to rest (a motion may still run
+                        # now that ends before idle_from).
+                        soonest = self.now() + self.cfg.lookahead / 2
+                        rest_from = max((g.end + self.cfg.dt for g in tl.segments), default=soonest)
+                        t_start = tl.grid(max(soonest, rest_from))
                     if self.now() < t_start - self.cfg.dt:
                         motion_id = uuid.uuid4().hex[:12]
                         replaced = self._splice([Segment(traj, t_start, motion_id)])

@@ -35,9 +35,13 @@ def _initialize(robot: Robot, dt: float, model: str, nice: int) -> None:
     die_with_parent()
     set_nice(nice)  # below the service and its streaming thread, which run at -15
     _worker = (robot, dt, model)
-    # The first plan of a process pays for imports and caches: pay it before serving.
-    target = {"position": list(np.add(robot.home.position, [0.0, 1e-3, 0.0]))}
-    _plan(parse_request({"kind": "ptp", "target": target}), PlatformState.at_rest(robot.home))
+    # The first plan of a process pays for imports and caches (toppra, OSQP and scipy load
+    # with the first path: seconds): pay it before serving.
+    home = PlatformState.at_rest(robot.home)
+    near = {"position": list(np.add(robot.home.position, [0.0, 1e-3, 0.0]))}
+    _plan(parse_request({"kind": "ptp", "target": near}), home)
+    path = [{"position": list(robot.home.position)}, near]
+    _plan(parse_request({"kind": "path", "waypoints": path}), home)
     freeze_heap()
 
 
