@@ -18,9 +18,9 @@ def test_fifty_clients_are_all_answered_while_the_stream_keeps_its_timing(
     """50 clients × 4 queries (100 queries/s, half of them plans) during back-and-forth
     motions: 200 queries, one ok reply each; all motions finished; of the setpoints the
     drives received, at most 2 % came late by the service's fault. The target is none and
-    is not met on this 2-vCPU host: measured 0-31 of ~12000 in the benchmark's runs and 56
-    of 6688 (0.84 %) in one fresh-clone CI run; before the planner processes, 22 % and the
-    drives braked (see the README)."""
+    is not met on this 2-vCPU host: measured 0-31 of ~12000 in the benchmark's runs, and 56
+    of 6688 (0.84 %) in one CI run that shared the machine with another test run; before
+    the planner processes, 22 % and the drives braked (see the README)."""
     s = LocalStack(tmp_path)
     try:
         res = run_load(s, clients=50, queries=4)
