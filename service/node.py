@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import queue
 import threading
 import time
@@ -402,12 +403,12 @@ class MotionService:
     def _hold_here(self, q: np.ndarray) -> None:
         """Hold where the sliders ``q`` put the platform (forward kinematics), with nothing
         planned and nothing sent: at the first feedback, and when taking over from braked
-        drives. The first setpoint is due a streaming tick from now, so that it is on time."""
+        drives."""
         fk = forward_kinematics(self.robot, q, self._pose_estimate)
         self._pose_estimate = (fk.position, fk.rotation)
         hold = PlatformState(fk.position, fk.rotation, np.zeros(6), np.zeros(6))
         self.timeline = Timeline(self.robot, hold, self.cfg.dt, self.cfg.model)
-        self._sent_until = self.timeline.grid(self.now() + self.cfg.tick)
+        self._sent_until = -math.inf  # nothing sent: _send starts on time from now
         self._sent.clear()
         self.guard.rewind(None)
         log.info("holding at %s", fk.position)

@@ -133,10 +133,12 @@ class SimulatedDrives:
 
     def _classify_late(self, now: float) -> None:
         """Count the late setpoints that arrived over 0.1 s ago (see the module docstring)."""
-        ready = [x for x in self._late if x[1] < now - 0.1]
-        if not ready:
+        n = 0  # the late setpoints are appended in order of arrival: count the old prefix
+        while n < len(self._late) and self._late[n][1] < now - 0.1:
+            n += 1
+        if n == 0:
             return
-        self._late = self._late[len(ready) :]  # appended in order of arrival
+        ready, self._late = self._late[:n], self._late[n:]
         due, arrived = np.asarray(ready).T
         stalled = late_by_stall(
             due, arrived, self.witness.stalls(),

@@ -96,7 +96,6 @@ class StallWitness:
         self._stalls: deque[tuple[float, float]] = deque()
         self.count = 0  # stalls seen since the start
         self.longest = 0.0  # [s]
-        self.total = 0.0  # [s]
         self._reader = threading.Thread(target=self._read, name="prrs-stalls", daemon=True)
         self._reader.start()
 
@@ -110,7 +109,6 @@ class StallWitness:
                 self._stalls.append((a, b))
                 self.count += 1
                 self.longest = max(self.longest, b - a)
-                self.total += b - a
                 while self._stalls and self._stalls[0][1] < b - self._memory:
                     self._stalls.popleft()
 
