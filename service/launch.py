@@ -79,6 +79,14 @@ class LocalStack:
         self.feedback: list[dict[str, Any]] = []
         self.states: list[dict[str, Any]] = []
         self._lock = threading.Lock()
+        try:
+            self._start_all(tmp, router)
+        except BaseException:  # nothing started may outlive a stack that never came up
+            for which in list(self.procs):
+                self.kill(which, signal.SIGKILL)
+            raise
+
+    def _start_all(self, tmp: Path, router: bool) -> None:
         if router:
             # Behind a router everyone is a zenoh client: a router does not forward
             # between peers (it expects peers to reach each other directly).
