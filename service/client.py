@@ -55,7 +55,7 @@ _ERRORS: dict[str, type[PrrsError]] = {
 }
 
 #: Events that end a motion, as :meth:`Client.wait` sees them.
-_ENDINGS = {"motion_finished", "motion_replaced", "fault"}
+_ENDINGS = {"motion_finished", "motion_failed", "motion_replaced", "fault"}
 
 
 def _pose(p: Pose | dict[str, Any] | Sequence[float]) -> dict[str, Any]:

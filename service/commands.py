@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zenoh
@@ -24,6 +24,9 @@ from control.robot import load_robot
 from service.client import Client
 from service.network import add_network_args, config_from_args, open_session
 from service.realtime import freeze_heap, set_nice
+
+if TYPE_CHECKING:
+    from control.plant import PlantConfig
 
 
 def _wait_for_signal() -> None:
@@ -36,6 +39,7 @@ def _wait_for_signal() -> None:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from service.node import MotionService, ServiceConfig
+    from service.outcomes import GoalTolerance
 
     set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -57,6 +61,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
             cfg = ServiceConfig(
                 feedback_timeout=args.feedback_timeout,
                 following_error_limit=args.following_error_limit,
+                clock=args.clock,
+                sim_timeout=args.sim_timeout,
+                goal=GoalTolerance(position=args.goal_tolerance, time=args.goal_time),
             )
             svc = MotionService(robot, session, args.robot_id, cfg, observers=observers)
             freeze_heap()
@@ -72,35 +79,46 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _disturbance(wrench: list[float] | None, after: float) -> Any:
-    """A constant wrench on the platform, switched on ``after`` seconds from now."""
+def _disturbance(wrench: list[float] | None, after: float, clock: str) -> Any:
+    """A constant wrench on the platform, switched on ``after`` seconds from the start."""
     if not wrench:
         return None
-    w, zero, t_on = np.asarray(wrench, dtype=float), np.zeros(6), time.monotonic() + after
+    origin = 0.0 if clock == "sim" else time.monotonic()  # sim time starts at 0
+    w, zero, t_on = np.asarray(wrench, dtype=float), np.zeros(6), origin + after
     return lambda t: w if t >= t_on else zero
 
 
-def cmd_sim(args: argparse.Namespace) -> int:
-    from service.sim import SimConfig, SimulatedDrives
-
-    set_nice(-15)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+def plant_config_from_args(args: argparse.Namespace) -> PlantConfig:
+    """The plant of ``prrs sim`` / ``prrs run`` from the flags of :func:`add_plant_args`."""
     from control.plant import Friction, Payload, PlantConfig
 
-    robot = load_robot(args.robot)
-    plant = PlantConfig(
+    return PlantConfig(
         mass_scale=args.mass_scale,
         payload=Payload(args.payload, tuple(args.payload_offset)) if args.payload else None,
         friction=Friction(*args.friction),
         noise_q=args.noise[0],
         noise_qd=args.noise[1],
         force_limit=args.force_limit,
-        disturbance=_disturbance(args.disturbance, args.disturbance_after),
+        disturbance=_disturbance(args.disturbance, args.disturbance_after, args.clock),
         seed=args.seed,
     )
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from service.lockstep import LockstepConfig, LockstepDrives
+    from service.sim import SimConfig, SimulatedDrives
+
+    set_nice(-15)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    robot = load_robot(args.robot)
+    plant = plant_config_from_args(args)
     with open_session(config_from_args(args, "client")) as session:
-        cfg = SimConfig(watchdog_timeout=args.watchdog)
-        sim = SimulatedDrives(robot, session, args.robot_id, cfg, plant)
+        sim: SimulatedDrives | LockstepDrives
+        if args.clock == "sim":
+            lcfg = LockstepConfig(sim_timeout=args.sim_timeout, until=args.until, pace=args.pace)
+            sim = LockstepDrives(robot, session, args.robot_id, lcfg, plant)
+        else:
+            sim = SimulatedDrives(robot, session, args.robot_id, SimConfig(args.watchdog), plant)
         freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
@@ -265,29 +283,18 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
-    """Register the networked subcommands on the ``prrs`` parser."""
+def add_clock(p: argparse.ArgumentParser, default: str) -> None:
+    """``--clock`` and ``--sim-timeout``: which clock a process runs on."""
+    p.add_argument("--clock", choices=("wall", "sim"), default=default,
+                   help="wall: real time; sim: the simulated drives own time "
+                   f"(default: {default})")  # fmt: skip
+    p.add_argument("--sim-timeout", type=float, default=5.0, metavar="S",
+                   help="sim clock: wall seconds without a sign of the peer before it counts "
+                   "as dead (the drives brake; the service latches feedback_lost)")  # fmt: skip
 
-    def net(name: str, helptext: str, func: Any) -> argparse.ArgumentParser:
-        p = sub.add_parser(name, help=helptext)
-        add_network_args(p)
-        p.add_argument("--json", action="store_true", help="machine-readable output")
-        p.set_defaults(func=func)
-        return p
 
-    p = net("serve", "run the motion service", cmd_serve)
-    add_robot(p)
-    p.add_argument("--following-error-limit", type=float, default=0.005, metavar="M",
-                   help="fault when any slider's following error exceeds this [m]")  # fmt: skip
-    p.add_argument("--feedback-timeout", type=float, default=0.25, metavar="S",
-                   help="fault when the drives' feedback is older than this [s]")  # fmt: skip
-    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record diagnostics to a file")
-    p.add_argument("--rerun-connect", metavar="URL",
-                   help="stream diagnostics to a viewer: rerun+http://HOST:9876/proxy")  # fmt: skip
-    p.add_argument("--rerun-spawn", action="store_true",
-                   help="start a rerun viewer and stream to it (needs a display)")  # fmt: skip
-    p = net("sim", "run the MuJoCo plant as simulated drives", cmd_sim)
-    add_robot(p)
+def add_plant_args(p: argparse.ArgumentParser) -> None:
+    """What the physics knows and the model does not: ``prrs sim`` and ``prrs run``."""
     g = p.add_argument_group("what the physics knows and the model does not (SI units)")
     g.add_argument("--mass-scale", type=float, default=1.0, help="factor on every body's mass")
     g.add_argument("--payload", type=float, default=0.0, metavar="KG", help="mass on the platform")
@@ -305,6 +312,47 @@ def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
         "--watchdog", type=float, default=0.15, help="brake after this long without setpoints [s]"
     )
     g.add_argument("--seed", type=int, default=0)
+
+
+def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
+    """Register the networked subcommands on the ``prrs`` parser."""
+
+    def net(name: str, helptext: str, func: Any) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=helptext)
+        add_network_args(p)
+        p.add_argument("--json", action="store_true", help="machine-readable output")
+        p.set_defaults(func=func)
+        return p
+
+    p = net("serve", "run the motion service", cmd_serve)
+    add_robot(p)
+    add_clock(p, default="wall")
+    p.add_argument("--goal-tolerance", type=float, default=50e-6, metavar="M",
+                   help="a motion is finished once every slider is this close to its final "
+                   "setpoint, at rest [m]")  # fmt: skip
+    p.add_argument("--goal-time", type=float, default=0.5, metavar="S",
+                   help="...within this long after the commanded end, else motion_failed "
+                   "[s]")  # fmt: skip
+    p.add_argument("--following-error-limit", type=float, default=0.005, metavar="M",
+                   help="fault when any slider's following error exceeds this [m]")  # fmt: skip
+    p.add_argument("--feedback-timeout", type=float, default=0.25, metavar="S",
+                   help="fault when the drives' feedback is older than this [s]")  # fmt: skip
+    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record diagnostics to a file")
+    p.add_argument("--rerun-connect", metavar="URL",
+                   help="stream diagnostics to a viewer: rerun+http://HOST:9876/proxy")  # fmt: skip
+    p.add_argument("--rerun-spawn", action="store_true",
+                   help="start a rerun viewer and stream to it (needs a display)")  # fmt: skip
+    p = net("sim", "run the MuJoCo plant as simulated drives", cmd_sim)
+    add_robot(p)
+    add_clock(p, default="wall")
+    p.add_argument("--until", type=float, metavar="T",
+                   help="sim clock: start with a time budget of T seconds (a runner raises it "
+                   "through {ns}/sim/run); default: run freely")  # fmt: skip
+    p.add_argument("--pace", type=float, default=0.0, metavar="X",
+                   help="sim clock: at most X simulated seconds per wall second (1: real "
+                   "time); 0: as fast as possible")  # fmt: skip
+    add_plant_args(p)
+
     for name, func, helptext in (
         ("move", cmd_move, "point-to-point move, waits with a progress bar"),
         ("check", cmd_check, "plan and validate a motion; nothing moves"),

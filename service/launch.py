@@ -62,7 +62,11 @@ class LocalStack:
         endpoint: str | None = None,
         robot_id: str | None = None,
         router: bool = False,
+        clock: str = "wall",
+        record: bool = True,
     ):
+        """``clock="sim"`` runs both on the simulated clock (the drives run freely unless
+        ``sim_args`` give ``--until``); ``record=False`` keeps no messages (long runs)."""
         self.tmp = tmp
         tmp.mkdir(parents=True, exist_ok=True)
         self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
@@ -72,6 +76,7 @@ class LocalStack:
         self.router = router
         self.robot_id = robot_id or f"t{uuid.uuid4().hex[:8]}"
         self.keys = keys(self.robot_id)
+        self.clock, self.record = clock, record
         self.serve_args, self.sim_args = serve_args, sim_args
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.cmd: list[dict[str, Any]] = []
@@ -107,11 +112,12 @@ class LocalStack:
             else make_config(connect=listening)
         )
         self.session = zenoh.open(conf)
+        stores = (("cmd", self.cmd), ("events", self.events), ("feedback", self.feedback),
+                  ("state", self.states)) if self.record else ()  # fmt: skip
         self._subs = [
             self.session.declare_subscriber(self.keys[k], self._recorder(store))
-            for k, store in (("cmd", self.cmd), ("events", self.events),
-                             ("feedback", self.feedback), ("state", self.states))
-        ]  # fmt: skip
+            for k, store in stores
+        ]
         self.client = Client(robot_id=self.robot_id, session=self.session, timeout=10.0)
         self.wait_ready()
 
@@ -135,6 +141,8 @@ class LocalStack:
         else:
             net = ["--connect", self.endpoint, "--listen", self.sim_endpoint]
         extra = {"serve": self.serve_args, "sim": self.sim_args}.get(which, ())
+        if which != "router":
+            extra = ("--clock", self.clock, *extra)
         log = open(self.tmp / f"{which}.log", "ab")
         self.procs[which] = subprocess.Popen(
             [sys.executable, "-m", "service.cli", which, *self._id(which), *net, *extra],

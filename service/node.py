@@ -8,7 +8,20 @@ made in two child processes (:mod:`service.planning`: one for motions, one for c
 so the interpreter lock stays free for the streaming thread, which publishes setpoints
 with a short lookahead, the state at ~100 Hz, and runs the supervision (feedback timeout,
 following error, the last-line guard). The timeline and the mode are shared under one
-lock; requests that change the motion are serialized.
+lock; requests that change the motion are serialized. Events are numbered, kept and
+published by a thread of their own (:mod:`service.events`); how a motion ended is told
+from the feedback (:mod:`service.outcomes`).
+
+Two clocks (``ServiceConfig.clock``):
+
+- ``wall``: the service clock is CLOCK_MONOTONIC; the stream wakes every tick and sends
+  setpoints a lookahead ahead of now. The drives run in real time.
+- ``sim``: the drives own time (:mod:`service.lockstep`). ``now`` is the time of the
+  latest feedback processed; the stream is driven by feedback, one thread in feedback
+  order, sending setpoints up to the lookahead ahead of it. While a request is planned,
+  nothing more is sent, so the simulated world waits for the plan and a motion's start
+  time does not depend on how long the plan took in wall time. Only the dead-peer
+  timeout (``sim_timeout``) reads the wall clock.
 """
 
 from __future__ import annotations
@@ -22,7 +35,7 @@ import time
 import uuid
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -32,9 +45,11 @@ from control.errors import InvalidRequestError, PlanningFailedError, PrrsError
 from control.kinematics import forward_kinematics
 from control.robot import Robot
 from planner.ptp import plan_stop
-from planner.request import MotionRequest, parse_request
-from planner.trajectory import PlatformState
+from planner.request import MotionRequest, decode_json, parse_request
+from planner.trajectory import PlatformState, Trajectory
+from service.events import EventLog
 from service.guard import Guard
+from service.outcomes import GoalMonitor, GoalTolerance
 from service.planning import PlannerProcess
 from service.protocol import (
     FaultActiveError,
@@ -64,6 +79,9 @@ class ServiceConfig:
     # would allow far less)
     following_error_limit: float = 0.005  # [m] on any slider: fault
     model: str = "complete"
+    clock: str = "wall"  # "wall" or "sim" (see the module docstring)
+    sim_timeout: float = 5.0  # sim clock: wall seconds without a sign of the drives: fault
+    goal: GoalTolerance = field(default_factory=GoalTolerance)
 
 
 class MotionService:
@@ -90,7 +108,12 @@ class MotionService:
         self._planner = PlannerProcess(robot, dt=self.cfg.dt, model=self.cfg.model)
         self._checker = PlannerProcess(robot, dt=self.cfg.dt, model=self.cfg.model, nice=5)
         self._stop_event = threading.Event()
-        self._t0 = time.monotonic()
+        self.sim = self.cfg.clock == "sim"
+        self._sim_now = 0.0  # sim clock: the time of the latest feedback processed
+        self._heard = time.monotonic()  # sim clock: wall time of the drives' latest message
+        self._held = 0  # sim clock: requests being planned; the stream sends nothing more
+        self._feedback_inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self.goals = GoalMonitor(robot, self.cfg.goal)
         self.timeline: Timeline | None = None  # until the first feedback arrives
         self.guard = Guard(robot, self.cfg.dt)
         self.fault: dict[str, str] | None = None
@@ -115,24 +138,32 @@ class MotionService:
         # hold up the streaming thread. Setpoints keep zenoh's defaults: sent express with
         # congestion control DROP, a busy subscriber's link lost some (measured: gaps of
         # 2-56 ms in what the tests' recorder received, and setpoints the drives missed).
-        drop = zenoh.CongestionControl.DROP
-        self._pub_cmd = session.declare_publisher(self.keys["cmd"])
+        # On the sim clock nothing may be lost: a lost batch would stop time.
+        drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
+        self._pub_cmd = session.declare_publisher(  # DROP is zenoh's default for puts
+            self.keys["cmd"], congestion_control=block if self.sim else drop
+        )
         self._pub_state = session.declare_publisher(self.keys["state"], congestion_control=drop)
-        self._pub_events = session.declare_publisher(self.keys["events"], congestion_control=drop)
+        self._pub_alive = session.declare_publisher(self.keys["alive"])
+        self.events = EventLog(session, self.keys["events"])
         answer = {
             "motion": self._motion,
             "check": self._check,
             "stop": self._stop,
             "reset": self._reset,
             "status": self._status,
+            "recent": self._recent,
         }
         self._inboxes: dict[str, queue.SimpleQueue[zenoh.Query | None]] = {
             name: queue.SimpleQueue() for name in answer
         }
+        on_feedback = self._feedback_inbox.put if self.sim else self._on_feedback
         self._entities: list[Any] = [
-            session.declare_subscriber(self.keys["feedback"], self._on_feedback)
+            session.declare_subscriber(self.keys["feedback"], self._sample_bytes(on_feedback)),
+            session.declare_subscriber(self.keys["alive"], self._on_alive),
         ] + [session.declare_queryable(self.keys[n], box.put) for n, box in self._inboxes.items()]
-        self._threads = [threading.Thread(target=self._stream, name="prrs-stream", daemon=True)]
+        stream = self._stream_sim if self.sim else self._stream
+        self._threads = [threading.Thread(target=stream, name="prrs-stream", daemon=True)]
         self._threads += [
             threading.Thread(target=self._serve, args=(n, fn), name=f"prrs-{n}", daemon=True)
             for n, fn in answer.items()
@@ -150,8 +181,9 @@ class MotionService:
     # ---- lifecycle -------------------------------------------------------------------
 
     def now(self) -> float:
-        """The service clock [s]: CLOCK_MONOTONIC, shared by the processes of one host."""
-        return time.monotonic()
+        """The service clock [s]: CLOCK_MONOTONIC, shared by the processes of one host, or
+        on the sim clock the time of the latest feedback processed."""
+        return self._sim_now if self.sim else time.monotonic()
 
     def start(self) -> None:
         for th in self._threads:
@@ -161,6 +193,7 @@ class MotionService:
         self._stop_event.set()
         for e in self._entities:
             e.undeclare()
+        self._feedback_inbox.put(None)
         for box in self._inboxes.values():
             box.put(None)
         for th in self._threads:
@@ -168,14 +201,19 @@ class MotionService:
                 th.join(timeout=2.0)
         self._planner.close()
         self._checker.close()
+        self.events.close()
 
     # ---- publishing ------------------------------------------------------------------
 
     def _emit(self, event: str, motion_id: str | None, **detail: Any) -> None:
         msg = {"t": self.now(), "event": event, "motion_id": motion_id, "detail": detail}
-        self._pub_events.put(encode(msg))
+        msg = self.events.emit(msg)
         log.info("event %s %s %s", event, motion_id, detail)
         self._observe("event", msg)
+
+    @staticmethod
+    def _sample_bytes(fn: Callable[[bytes], None]) -> Callable[[zenoh.Sample], None]:
+        return lambda sample: fn(sample.payload.to_bytes())
 
     def _observe(self, kind: str, msg: dict[str, Any]) -> None:
         for fn in self.observers:
@@ -250,46 +288,10 @@ class MotionService:
         req = parse_request(body, allow_start=False)  # invalid_request, fault or not
         with self._command_lock:
             tl = self._require_ready()
-            epoch = self._epoch
-            for attempt in range(4):  # a late plan is retried, each time further ahead
-                typical = float(np.percentile(self._plan_times, 75)) if self._plan_times else 0.0
-                margin = max(self.cfg.splice_margin, 2.0 * typical)
-                t_start = tl.grid(self.now() + margin * (1 + attempt))
-                began = time.perf_counter()
-                with self._lock:  # holding still, with nothing else planned after?
-                    resting = tl.segment_at(t_start) is None and not [
-                        s for s in tl.segments if s.start > t_start
-                    ]
-                idle_from = t_start if resting else None
-                traj = self._planner.plan(req, self._start_state(req, t_start, tl))
-                took = time.perf_counter() - began
-                if req.kind == "ptp":  # retargets of a moving robot are ptp moves
-                    self._plan_times.append(took)
-                with self._lock:
-                    if self._epoch != epoch:
-                        raise PlanningFailedError(
-                            "a stop arrived while this motion was being planned; not started"
-                        )
-                    self._require_ready()
-                    if idle_from is not None and tl.segment_at(idle_from) is None:
-                        # From rest the plan does not depend on when it starts: start it
-                        # as soon as possible after planning, however long that took (the
-                        # first samples go out at once, well before they are due).
-                        # Not before the timeline comes to rest (a motion may still run
-                        # now that ends before idle_from).
-                        soonest = self.now() + self.cfg.lookahead / 2
-                        rest_from = max((g.end + self.cfg.dt for g in tl.segments), default=soonest)
-                        t_start = tl.grid(max(soonest, rest_from))
-                    if self.now() < t_start - self.cfg.dt:
-                        motion_id = uuid.uuid4().hex[:12]
-                        replaced = self._splice([Segment(traj, t_start, motion_id)])
-                        break
-            else:
-                raise PlanningFailedError("planning missed its deadline four times")
+            plan_here = self._plan_on_sim_clock if self.sim else self._plan_on_wall_clock
+            motion_id, t_start, traj, replaced = plan_here(req, tl)
         self._send(self.now())  # the new samples go out now, not at the next tick
-        for seg in replaced:
-            if seg.motion_id is not None:
-                self._emit("motion_replaced", seg.motion_id, by=motion_id, at=t_start)
+        self._replaced(replaced, motion_id, t_start)
         summary = traj.summary()
         self._emit("motion_started", motion_id, request=req.to_dict(), starts_at=t_start, **summary)
         self._observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
@@ -297,6 +299,84 @@ class MotionService:
         if req.tag is not None:
             out["tag"] = req.tag
         return out
+
+    def _replaced(self, replaced: list[Segment], by: str, at: float) -> None:
+        """Tell of the motions a splice at ``at`` replaced (cut short, or still settling)."""
+        for seg in replaced:
+            if seg.motion_id is not None:
+                self.goals.forget(seg.motion_id)
+                self._emit("motion_replaced", seg.motion_id, by=by, at=at)
+        fb = self._feedback
+        q, qd = (fb[1], fb[2]) if fb is not None else (None, None)
+        for event, mid, detail in self.goals.resolve(
+            self.now(), q, qd, event="motion_replaced", by=by, at=at
+        ):
+            self._emit(event, mid, **detail)
+
+    def _plan_on_sim_clock(
+        self, req: MotionRequest, tl: Timeline
+    ) -> tuple[str, float, Trajectory, list[Segment]]:
+        """Plan with the stream held: the drives stop where the setpoints sent so far end,
+        so the motion can start right after them, however long the plan takes."""
+        with self._lock:
+            self._held += 1
+            epoch = self._epoch
+            t_start = tl.grid(
+                max(self.now() + self.cfg.splice_margin, self._sent_until + self.cfg.dt)
+            )
+        try:
+            traj = self._planner.plan(req, self._start_state(req, t_start, tl))
+            with self._lock:
+                if self._epoch != epoch:
+                    raise PlanningFailedError(
+                        "a stop arrived while this motion was being planned; not started"
+                    )
+                self._require_ready()
+                motion_id = uuid.uuid4().hex[:12]
+                replaced = self._splice([Segment(traj, t_start, motion_id)])
+        finally:
+            with self._lock:
+                self._held -= 1
+        return motion_id, t_start, traj, replaced
+
+    def _plan_on_wall_clock(
+        self, req: MotionRequest, tl: Timeline
+    ) -> tuple[str, float, Trajectory, list[Segment]]:
+        epoch = self._epoch
+        for attempt in range(4):  # a late plan is retried, each time further ahead
+            typical = float(np.percentile(self._plan_times, 75)) if self._plan_times else 0.0
+            margin = max(self.cfg.splice_margin, 2.0 * typical)
+            t_start = tl.grid(self.now() + margin * (1 + attempt))
+            began = time.perf_counter()
+            with self._lock:  # holding still, with nothing else planned after?
+                resting = tl.segment_at(t_start) is None and not [
+                    s for s in tl.segments if s.start > t_start
+                ]
+            idle_from = t_start if resting else None
+            traj = self._planner.plan(req, self._start_state(req, t_start, tl))
+            took = time.perf_counter() - began
+            if req.kind == "ptp":  # retargets of a moving robot are ptp moves
+                self._plan_times.append(took)
+            with self._lock:
+                if self._epoch != epoch:
+                    raise PlanningFailedError(
+                        "a stop arrived while this motion was being planned; not started"
+                    )
+                self._require_ready()
+                if idle_from is not None and tl.segment_at(idle_from) is None:
+                    # From rest the plan does not depend on when it starts: start it
+                    # as soon as possible after planning, however long that took (the
+                    # first samples go out at once, well before they are due).
+                    # Not before the timeline comes to rest (a motion may still run
+                    # now that ends before idle_from).
+                    soonest = self.now() + self.cfg.lookahead / 2
+                    rest_from = max((g.end + self.cfg.dt for g in tl.segments), default=soonest)
+                    t_start = tl.grid(max(soonest, rest_from))
+                if self.now() < t_start - self.cfg.dt:
+                    motion_id = uuid.uuid4().hex[:12]
+                    replaced = self._splice([Segment(traj, t_start, motion_id)])
+                    return motion_id, t_start, traj, replaced
+        raise PlanningFailedError("planning missed its deadline four times")
 
     def _splice(self, segments: list[Segment]) -> list[Segment]:
         """Splice under the lock; rewinds the stream when the splice starts inside what was
@@ -322,7 +402,13 @@ class MotionService:
         assert tl is not None
         with self._lock:
             self._epoch += 1
-        for attempt in range(5):  # each retry allows more time
+            if self.sim:  # time waits for the plan: start right after what was sent
+                t_start = tl.grid(max(self.now(), self._sent_until) + self.cfg.dt)
+                stop = plan_stop(self.robot, tl.state_at(t_start), dt=self.cfg.dt,
+                                 model=self.cfg.model)  # fmt: skip
+                replaced = self._splice([Segment(stop, t_start, None)])
+                self._send(self.now())
+        for attempt in range(0 if self.sim else 5):  # each retry allows more time
             t_start = tl.grid(self.now() + self.cfg.lookahead * (1 + attempt))
             with self._lock:
                 state = tl.state_at(t_start)
@@ -333,10 +419,9 @@ class MotionService:
                     self._send(self.now())
                     break
         else:  # could not plan in time five times over: the drives' watchdog is the backstop
-            raise PlanningFailedError("the stop could not be planned in time")
-        for seg in replaced:
-            if seg.motion_id is not None:
-                self._emit("motion_replaced", seg.motion_id, by="stop", at=t_start)
+            if not self.sim:
+                raise PlanningFailedError("the stop could not be planned in time")
+        self._replaced(replaced, "stop", t_start)
         self._stops_pending.append((t_start + stop.duration, reason))
         return t_start, stop.duration
 
@@ -353,7 +438,7 @@ class MotionService:
             tl = self.timeline
             if tl is not None and tl.segment_at(self.now()) is not None:
                 raise FaultActiveError("the stop is still running; reset when at rest")
-            if self._feedback_age() > self.cfg.feedback_timeout:
+            if self._feedback_missing():
                 raise FaultActiveError("feedback from the drives is still missing")
             cleared, self.fault = self.fault, None
             fb = self._feedback
@@ -365,23 +450,52 @@ class MotionService:
         return {"ok": True, "cleared": cleared}
 
     def _status(self, body: bytes) -> dict[str, Any]:
-        msg = self._state_message(self.now())
+        with self._lock:  # on the sim clock: a consistent picture between two feedbacks
+            msg = self._state_message(self.now())
         return {"ok": True, **msg, "fault": self.fault}
+
+    def _recent(self, body: bytes) -> dict[str, Any]:
+        """``{}`` or ``{"since": SEQ}``: the kept events (numbered after SEQ), oldest first."""
+        d = decode_json(body) if body.strip() else {}
+        if not isinstance(d, dict) or set(d) - {"since"}:
+            raise InvalidRequestError('expected {} or {"since": SEQ}', field="body")
+        since = d.get("since")
+        if since is not None and (isinstance(since, bool) or not isinstance(since, int)):
+            raise InvalidRequestError("since: expected an event number (integer)", field="since")
+        return {"ok": True, "events": self.events.recent(since)}
 
     # ---- feedback and supervision ----------------------------------------------------
 
-    def _on_feedback(self, sample: zenoh.Sample) -> None:
+    def _parse_feedback(
+        self, payload: bytes
+    ) -> tuple[dict[str, Any], float, np.ndarray, np.ndarray] | None:
         try:
-            msg = json.loads(sample.payload.to_bytes())
+            msg = json.loads(payload)
             q = np.asarray(msg["q"], dtype=float).reshape(6)
             qd = np.asarray(msg["qd"], dtype=float).reshape(6)
             t = float(msg["t"])
         except Exception:
             log.warning("malformed feedback ignored")
-            return
+            return None
         if not (np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(t)):
             self._fault_later("feedback_invalid", "feedback holds NaN or inf")
+            return None
+        return msg, t, q, qd
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            who = json.loads(sample.payload.to_bytes()).get("who")
+        except (ValueError, AttributeError):
             return
+        if who == "drives":
+            self._heard = time.monotonic()
+
+    def _on_feedback(self, payload: bytes) -> None:
+        parsed = self._parse_feedback(payload)
+        if parsed is not None:
+            self._take_feedback(*parsed)
+
+    def _take_feedback(self, msg: dict[str, Any], t: float, q: np.ndarray, qd: np.ndarray) -> None:
         braked = bool(msg.get("braked", False))
         with self._lock:
             self._feedback = (t, q, qd, self.now())
@@ -413,9 +527,11 @@ class MotionService:
         self.guard.rewind(None)
         log.info("holding at %s", fk.position)
 
-    def _feedback_age(self) -> float:
+    def _feedback_missing(self) -> bool:
+        if self.sim:
+            return time.monotonic() - self._heard > self.cfg.sim_timeout
         fb = self._feedback
-        return np.inf if fb is None else self.now() - fb[3]
+        return fb is None or self.now() - fb[3] > self.cfg.feedback_timeout
 
     def _fault_later(self, code: str, message: str, **detail: Any) -> None:
         if self._pending_fault is None:  # the first cause is the one to report
@@ -428,6 +544,9 @@ class MotionService:
                 return
             self.fault = {"code": code, "message": message}
         self._emit("fault", None, code=code, message=message, **detail)
+        for event, mid, d in self.goals.resolve(self.now(), None, None, event="motion_failed",
+                                                code=code, message=message):  # fmt: skip
+            self._emit(event, mid, **d)
         self._schedule_stop(code)
 
     def _supervise(self, now: float) -> None:
@@ -436,7 +555,11 @@ class MotionService:
             self._pending_fault = None
             self._trip(code, message, **detail)
         fb = self._feedback
-        if fb is not None and now - fb[3] > self.cfg.feedback_timeout:
+        if self.sim:
+            silent = time.monotonic() - self._heard
+            if fb is not None and silent > self.cfg.sim_timeout:
+                self._trip("feedback_lost", f"no feedback or sign of the drives for {silent:.1f} s")
+        elif fb is not None and now - fb[3] > self.cfg.feedback_timeout:
             self._trip("feedback_lost", f"no feedback for {now - fb[3]:.3f} s")
 
     def _check_following(self, t: float, q: np.ndarray) -> None:
@@ -446,6 +569,10 @@ class MotionService:
         if q_cmd is None or self.fault is not None:
             return
         err = np.abs(q - q_cmd)
+        tl = self.timeline
+        seg = tl.segment_at(t) if tl is not None else None
+        if seg is None or seg.motion_id is not None:  # stops are nobody's motion
+            self.goals.note_following(None if seg is None else seg.motion_id, float(err.max()))
         if err.max() > self.cfg.following_error_limit:
             i = int(np.argmax(err))
             self._fault_later(
@@ -504,10 +631,53 @@ class MotionService:
             else:
                 next_tick = self.now()
 
+    def _stream_sim(self) -> None:
+        """The stream on the sim clock: one feedback at a time, in order (see the module)."""
+        next_alive = 0.0
+        next_state = -math.inf
+        while True:
+            try:
+                payload = self._feedback_inbox.get(timeout=0.1)
+            except queue.Empty:
+                payload = b""
+            if payload is None:
+                return
+            wall = time.monotonic()
+            try:
+                if wall >= next_alive:
+                    self._pub_alive.put(encode({"who": "service", "t": self._sim_now}))
+                    next_alive = wall + 0.5
+                if not payload:
+                    if self.timeline is not None:
+                        with self._lock:
+                            self._supervise(self.now())
+                    continue
+                parsed = self._parse_feedback(payload)
+                self._heard = wall
+                if parsed is None:
+                    continue
+                msg, t, q, qd = parsed
+                if msg.get("repeat") and self.timeline is not None and t <= self._sim_now:
+                    continue  # the drives wait and say so: nothing new
+                with self._lock:
+                    self._sim_now = max(self._sim_now, t)
+                    self._take_feedback(msg, t, q, qd)
+                    now = self._sim_now
+                    self._send(now)
+                    self._supervise(now)
+                    self._finish(now)
+                    if now >= next_state:
+                        self._publish_state(now)
+                        next_state = now + self.cfg.state_period - 1e-9
+            except Exception:
+                log.exception("streaming step failed")
+
     def _send(self, now: float) -> None:
         with self._lock:  # the timeline too: a reset may replace it (see _hold_here)
             tl = self.timeline
             assert tl is not None
+            if self.sim and (self._held or self._sent_until > now + self.cfg.lookahead / 2):
+                return  # planning (time waits), or enough sent: refill in batches
             if not self._sent:  # nothing sent since a hold began: start on time
                 self._sent_until = max(self._sent_until, tl.grid(now))
             runs = tl.samples(self._sent_until, now + self.cfg.lookahead)
@@ -535,7 +705,16 @@ class MotionService:
             done = tl.prune(now)
         for seg in done:
             if seg.motion_id is not None and not seg.was_cut:
-                self._emit("motion_finished", seg.motion_id, duration=seg.trajectory.duration)
+                tr = seg.trajectory
+                final = tr.state(len(tr.t) - 1)
+                target = (final.position, final.rotation)
+                self.goals.settle(seg.motion_id, tr.q[-1], target, seg.end, tr.duration)
+        fb = self._feedback
+        if fb is not None and self.goals.settling and not self._drives_braked:
+            for event, mid, detail in self.goals.check(fb[0], fb[1], fb[2]):
+                self._emit(event, mid, **detail)
+                if event == "motion_failed":
+                    self._trip("goal_tolerance", detail["message"], motion_id=mid)
         for item in [s for s in self._stops_pending if s[0] <= now]:
             self._stops_pending.remove(item)
             self._emit("stopped", None, reason=item[1], at=item[0])
@@ -570,6 +749,7 @@ class MotionService:
         err = (fb[1] - q_cmd_fb).tolist() if fb is not None and q_cmd_fb is not None else None
         return {
             "t": now,
+            "clock": self.cfg.clock,
             "mode": mode,
             "pose": pose,
             "q_cmd": None if q_cmd is None else q_cmd.tolist(),

@@ -8,8 +8,15 @@ Queryables (exactly one reply per query):
   ``{ns}/stop``    jerk-limited stop from whatever state
   ``{ns}/reset``   clear a fault after a stop
   ``{ns}/status``  the state message plus ``fault``
+  ``{ns}/events/recent``  the last 256 events, oldest first: ``{"events": [EVENT, ...]}``
 Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (~100 Hz), ``{ns}/events``.
 Subscription: ``{ns}/feedback`` from the drives.
+
+On the simulated clock (``--clock sim``) the drives own time, and two more keys exist:
+  ``{ns}/sim/run``  queryable of the drives: the time budget ``{"until": T | null}``
+      ("run until T"; null runs freely) and their report (time, feedback hash)
+  ``{ns}/alive``    liveness of the service and the drives while time stands still,
+      ``{"who": "service" | "drives", "t": T}`` every 0.5 s of wall time
 """
 
 from __future__ import annotations
@@ -45,7 +52,9 @@ EVENTS = (
     "stopped",
     "fault",
     "fault_cleared",
+    "motion_failed",
 )
+CLOCKS = ("wall", "sim")
 MODES = ("idle", "moving", "stopping", "fault")
 
 
@@ -53,7 +62,9 @@ def keys(robot_id: str = DEFAULT_ROBOT_ID) -> dict[str, str]:
     """The key expressions of one robot."""
     ns = f"prrs/{robot_id}"
     names = ("motion", "check", "stop", "reset", "status", "cmd", "state", "events", "feedback")
-    return {name: f"{ns}/{name}" for name in names}
+    out = {name: f"{ns}/{name}" for name in names}
+    out |= {"recent": f"{ns}/events/recent", "sim_run": f"{ns}/sim/run", "alive": f"{ns}/alive"}
+    return out
 
 
 class FaultActiveError(PrrsError):

@@ -57,6 +57,14 @@ class SimConfig:
     stall_grace: float = 0.010
 
 
+def parse_setpoints(payload: bytes) -> DriveSamples:
+    """A ``{ns}/cmd`` message as drive samples; KeyError, TypeError or ValueError if bad."""
+    rows = json.loads(payload)["samples"]
+    cols = {k: np.asarray([r[k] for r in rows], dtype=float) for k in ("q", "qd", "qdd", "tau_ff")}
+    t = np.asarray([r["t"] for r in rows], dtype=float)
+    return DriveSamples(t=t, **cols)
+
+
 class SimulatedDrives:
     """The plant and its zenoh plumbing (see the module docstring)."""
 
@@ -103,14 +111,7 @@ class SimulatedDrives:
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         arrived = time.monotonic()
         try:
-            msg = json.loads(sample.payload.to_bytes())
-            rows = msg["samples"]
-            cols = {
-                k: np.asarray([r[k] for r in rows], dtype=float)
-                for k in ("q", "qd", "qdd", "tau_ff")
-            }
-            t = np.asarray([r["t"] for r in rows], dtype=float)
-            batch = DriveSamples(t=t, **cols)
+            batch = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
             self.rejected += 1
             log.warning("malformed setpoints ignored: %s", exc)

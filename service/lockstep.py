@@ -1,0 +1,271 @@
+"""``prrs sim --clock sim``: the simulated drives in lockstep, owning simulated time.
+
+The drives advance the physics only over time their setpoints cover, and only up to the
+time budget a runner gave them ("run until T", as ROS 2's ``SimulateSteps`` or FMI's
+``doStep``): otherwise time stands still, so there is nothing to brake for when nobody
+commands and no host is too slow (``shared/notes/sim-clock.md``). Time starts at 0 on
+the 1 ms grid; each step's measurement is published as ``{ns}/feedback`` stamped with
+simulated time, and folded into a SHA-256 of the feedback stream (t, q, q̇ as float64):
+the same setpoints give bit-identical physics, whatever the host.
+
+While time stands still the drives re-publish their last feedback (``"repeat": true``)
+every 0.5 s of wall time: it tells a service that starts later where the sliders are,
+and that the drives are alive. A dead service is found by the wall clock: with no
+setpoint and no sign of life from the service for ``sim_timeout`` seconds while waiting
+for setpoints, the drives brake and log it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from control.errors import InvalidRequestError, PrrsError
+from control.plant import DriveSamples, MujocoPlant, PlantConfig
+from control.pose import Pose
+from control.robot import Robot
+from service.protocol import encode, error_reply, keys
+from service.sim import REENABLE_TOLERANCE, parse_setpoints
+
+log = logging.getLogger("prrs.sim")
+
+#: Wall-clock period of the liveness messages while time stands still [s].
+ALIVE_PERIOD = 0.5
+
+
+@dataclass(frozen=True)
+class LockstepConfig:
+    period: float = 1e-3  # physics and feedback period [s]
+    sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
+    until: float | None = None  # initial time budget [s]; None runs freely
+    pace: float = 0.0  # simulated seconds per wall second at most; 0: as fast as possible
+    batch: int = 10  # physics steps between looks at the inbox
+    start: Pose | None = None
+
+
+class LockstepDrives:
+    """The plant behind six drives on the simulated clock (see the module docstring)."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        session: zenoh.Session,
+        robot_id: str,
+        config: LockstepConfig | None = None,
+        plant_config: PlantConfig | None = None,
+    ) -> None:
+        self.robot, self.cfg = robot, config or LockstepConfig()
+        base = plant_config or PlantConfig()
+        # The drives never step past their setpoints here, so the plant's own watchdog
+        # cannot trip on a gap; it stays for the overload protection only.
+        self.plant = MujocoPlant(robot, PlantConfig(**{**base.__dict__, "watchdog_timeout": 1e9}))
+        self.plant.reset(self.cfg.start or robot.home, t0=0.0)
+        self.keys = keys(robot_id)
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
+        self._covered = -math.inf  # end of the time the setpoints received cover [s]
+        self._heard_service = time.monotonic()
+        self._hash = hashlib.sha256()
+        self.steps = 0
+        self.rejected = 0
+        self._last_msg: dict[str, Any] = {}
+        block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
+        self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
+        self._pub_alive = session.declare_publisher(self.keys["alive"])
+        self._entities: list[Any] = [
+            session.declare_subscriber(self.keys["cmd"], self._on_cmd),
+            session.declare_subscriber(self.keys["alive"], self._on_alive),
+            session.declare_queryable(self.keys["sim_run"], self._on_run),
+        ]
+        self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
+
+    # ---- lifecycle -------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        self._thread.join(timeout=2.0)
+        for e in self._entities:
+            e.undeclare()
+
+    @property
+    def now(self) -> float:
+        return self.plant.now
+
+    def digest(self) -> str:
+        with self._cond:
+            return self._hash.hexdigest()
+
+    # ---- inputs ----------------------------------------------------------------------
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        try:
+            batch = parse_setpoints(sample.payload.to_bytes())
+        except (KeyError, TypeError, ValueError) as exc:
+            self.rejected += 1
+            log.warning("malformed setpoints ignored: %s", exc)
+            return
+        with self._cond:
+            self._heard_service = time.monotonic()
+            if len(batch.t):
+                self._covered = max(self._covered, float(batch.t[-1]) + self.cfg.period)
+            self._play(batch)
+            self._cond.notify_all()
+
+    def _play(self, batch: DriveSamples) -> None:
+        plant = self.plant
+        if plant.braked:
+            still = len(batch.t) > 0 and np.abs(batch.qd).max() == 0.0
+            if not still or np.abs(batch.q[0] - plant.measure().q).max() > REENABLE_TOLERANCE:
+                return  # a braked drive ignores motion until told to hold where it is
+            pose = plant.pose()
+            plant.reset((pose[0], pose[1]), t0=plant.now)
+            log.info("drives re-enabled at t = %.3f", plant.now)
+        try:
+            plant.command(batch)
+        except PrrsError as exc:
+            self.rejected += 1
+            log.warning("setpoints refused: %s", exc)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            who = json.loads(sample.payload.to_bytes()).get("who")
+        except (ValueError, AttributeError):
+            return
+        if who == "service":
+            with self._cond:
+                self._heard_service = time.monotonic()
+
+    def _on_run(self, query: zenoh.Query) -> None:
+        """The time budget: ``{"until": T}`` runs until T, ``{"until": null}`` freely, ``{}``
+        changes nothing; every reply reports where the drives are."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            body = json.loads(raw) if raw.strip() else {}
+            if not isinstance(body, dict) or set(body) - {"until"}:
+                raise InvalidRequestError('expected {"until": T} or {"until": null}', field="body")
+            with self._cond:
+                if "until" in body:
+                    until = body["until"]
+                    if until is None:
+                        self._until = math.inf
+                    elif isinstance(until, int | float) and not isinstance(until, bool):
+                        if not math.isfinite(until) or until < 0:
+                            raise InvalidRequestError(
+                                f"until: got {until!r}; expected a time ≥ 0 [s]", field="until"
+                            )
+                        self._until = float(until)
+                    else:
+                        raise InvalidRequestError("until: expected a number or null", field="until")
+                    self._cond.notify_all()
+                reply = self._report()
+        except PrrsError as exc:
+            reply = error_reply(exc)
+        query.reply(self.keys["sim_run"], encode(reply))
+
+    def _report(self) -> dict[str, Any]:
+        p, R = self.plant.pose()
+        return {
+            "ok": True,
+            "clock": "sim",
+            "t": self.plant.now,
+            "until": None if math.isinf(self._until) else self._until,
+            "steps": self.steps,
+            "feedback_sha256": self._hash.hexdigest(),
+            "braked": self.plant.braked,
+            "brake_reason": self.plant.brake_reason,
+            "true_position": p.tolist(),
+            "true_rotation": R.ravel().tolist(),
+        }
+
+    # ---- time ------------------------------------------------------------------------
+
+    def _steps_allowed(self) -> int:
+        """Whole steps the setpoints and the budget allow from now (under the lock)."""
+        dt, now = self.cfg.period, self.plant.now
+        limit = min(self._covered, self._until)
+        if self.plant.braked:  # a braked drive holds on its brake; time is the budget's
+            limit = min(max(self._covered, now), self._until)
+        if not limit > now:  # also nothing received yet (−inf)
+            return 0
+        return math.floor((limit - now) / dt + 1e-6)
+
+    def _publish(
+        self, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray, R: np.ndarray
+    ) -> None:
+        self._hash.update(np.concatenate([[t], q, qd]).astype(np.float64).tobytes())
+        msg = {
+            "t": t,
+            "q": q.tolist(),
+            "qd": qd.tolist(),
+            "braked": self.plant.braked,
+            "clock": "sim",
+            "true_position": p.tolist(),
+            "true_rotation": R.ravel().tolist(),
+        }
+        self._last_msg = msg
+        self._pub.put(encode(msg))
+
+    def _run(self) -> None:
+        plant, dt = self.plant, self.cfg.period
+        with self._cond:
+            m = plant.measure()
+            p, R = plant.pose()
+            self._publish(m.t, m.q, m.qd, p, R)  # the first feedback, at t = 0
+        wall0, sim0 = time.monotonic(), plant.now
+        last_alive = time.monotonic()
+        while not self._stop.is_set():
+            with self._cond:
+                n = min(self._steps_allowed(), self.cfg.batch)
+                if n == 0:
+                    waited = self._cond.wait(ALIVE_PERIOD)
+                    if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
+                        last_alive = time.monotonic()
+                        self._alive()
+                    wall0, sim0 = time.monotonic(), plant.now  # pace from here on
+                    continue
+                was_braked = plant.braked
+                trace = plant.advance(plant.now + n * dt)
+                plant.clear_history()
+                self.steps += n
+                # Row j of the trace is the state at the start of step j; row 0 was
+                # published already as the state the previous batch ended in.
+                for j in range(1, n):
+                    self._publish(float(trace.t[j]), trace.q[j], trace.qd[j],
+                                  trace.position[j], trace.rotation[j])  # fmt: skip
+                m = plant.measure()
+                p, R = plant.pose()
+                self._publish(m.t, m.q, m.qd, p, R)
+                if plant.braked and not was_braked:
+                    log.warning("drives braked at t = %.3f: %s", plant.now, plant.brake_reason)
+            if self.cfg.pace > 0:
+                ahead = (plant.now - sim0) / self.cfg.pace - (time.monotonic() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+
+    def _alive(self) -> None:
+        """While time stands still (under the lock): repeat the last feedback, say we are
+        alive, and brake if the service has been silent too long while we wait for it."""
+        waiting_for_service = self._covered < min(self._until, self.plant.now + self.cfg.period)
+        silent = time.monotonic() - self._heard_service
+        if waiting_for_service and silent > self.cfg.sim_timeout and not self.plant.braked:
+            self.plant.brake(f"no setpoint and no sign of the service for {silent:.1f} s")
+            log.warning("drives braked at t = %.3f: %s", self.plant.now, self.plant.brake_reason)
+            self._last_msg = {**self._last_msg, "braked": True}
+        if self._last_msg:
+            self._pub.put(encode({**self._last_msg, "repeat": True}))
+        self._pub_alive.put(encode({"who": "drives", "t": self.plant.now}))
