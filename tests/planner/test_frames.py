@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control import UnreachableError, forward_kinematics, load_robot
+from control import UnreachableError, load_robot
 from control.pose import Pose
 from control.screws import exp_so3
 from planner.frames import (
@@ -31,48 +31,20 @@ from planner.frames import (
 from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp
 from planner.trajectory import PlatformState
+from tests.planner.geometry import (
+    angle_between,
+    fk_hom,
+    hom,
+    hom_of,
+    platform_of_tool,
+    rot,
+    rotvec_of,
+    rpy_of,
+)
 
 ROBOT = load_robot()
 HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
 DT = 1e-3
-
-
-# --- the test's own geometry -------------------------------------------------------------
-
-
-def rot(rpy: np.ndarray | tuple[float, ...]) -> np.ndarray:
-    """Rz(yaw) Ry(pitch) Rx(roll) from the elementary rotations."""
-    r, p, y = rpy
-    cx, sx, cy, sy, cz, sz = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
-
-
-def hom(position: np.ndarray | tuple[float, ...], R: np.ndarray) -> np.ndarray:
-    g = np.eye(4)
-    g[:3, :3], g[:3, 3] = R, position
-    return g
-
-
-def hom_of(pose: Pose) -> np.ndarray:
-    return hom(pose.position, rot(pose.rpy))
-
-
-def platform_of_tool(frames_tool: Pose, frames_work: Pose, g_wt: np.ndarray) -> np.ndarray:
-    """g_bp = g_bw g_wt g_pt⁻¹ with 4×4 matrices."""
-    return hom_of(frames_work) @ g_wt @ np.linalg.inv(hom_of(frames_tool))
-
-
-def fk_hom(q: np.ndarray) -> np.ndarray:
-    fk = forward_kinematics(ROBOT, q)
-    return hom(fk.position, fk.rotation)
-
-
-def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    c = (np.trace(Ra.T @ Rb) - 1) / 2
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
 # --- strategies --------------------------------------------------------------------------
@@ -255,7 +227,7 @@ def test_rotation_about_the_tool_point_keeps_it_fixed(tool: Pose, turn: tuple) -
     start = PlatformState.at_rest(ROBOT.home)
     g_bt0 = hom_of(ROBOT.home) @ hom_of(tool)  # work = base
     target_R = rot(turn) @ g_bt0[:3, :3]  # turned about base axes through the tool point
-    target = Pose(tuple(g_bt0[:3, 3]), tuple(_rpy(target_R)))
+    target = Pose(tuple(g_bt0[:3, 3]), tuple(rpy_of(target_R)))
     traj = plan_ptp_in_frames(ROBOT, start, target, fr)
     assert traj.limits.ok and traj.duration > 0.1
     assert np.linalg.norm(np.diff(traj.position, axis=0), axis=1).sum() > 0.002  # it moved
@@ -264,24 +236,11 @@ def test_rotation_about_the_tool_point_keeps_it_fixed(tool: Pose, turn: tuple) -
     g_end = fk_hom(traj.q[-1]) @ hom_of(tool)
     assert angle_between(g_end[:3, :3], target_R) <= 1e-9
     # the rotation runs on the geodesic: every sample's R Rᵀ(start) about one fixed axis
-    axis = _rotvec(target_R @ g_bt0[:3, :3].T)
+    axis = rotvec_of(target_R @ g_bt0[:3, :3].T)
     for q in traj.q[:: max(1, len(traj.q) // 20)]:
         g = fk_hom(q) @ hom_of(tool)
-        v = _rotvec(g[:3, :3] @ g_bt0[:3, :3].T)
+        v = rotvec_of(g[:3, :3] @ g_bt0[:3, :3].T)
         assert np.linalg.norm(np.cross(v, axis)) <= 1e-9
-
-
-def _rpy(R: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw of R = Rz Ry Rx (|pitch| < π/2)."""
-    return np.array(
-        [np.arctan2(R[2, 1], R[2, 2]), np.arcsin(-R[2, 0]), np.arctan2(R[1, 0], R[0, 0])]
-    )
-
-
-def _rotvec(R: np.ndarray) -> np.ndarray:
-    th = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
-    return w if th < 1e-12 else w * th / np.sin(th)
 
 
 FRAMES = Frames(
@@ -296,7 +255,7 @@ def test_a_work_frame_target_lands_where_the_frame_says() -> None:
     start = PlatformState.at_rest(ROBOT.home)
     g_wt0 = np.linalg.inv(hom_of(FRAMES.work)) @ hom_of(ROBOT.home) @ hom_of(FRAMES.tool)
     g_wt = g_wt0 @ hom((0.01, 0.02, -0.015), rot((0.03, -0.02, 0.04)))
-    target = Pose(tuple(g_wt[:3, 3]), tuple(_rpy(g_wt[:3, :3])))
+    target = Pose(tuple(g_wt[:3, 3]), tuple(rpy_of(g_wt[:3, :3])))
     traj = plan_ptp_in_frames(ROBOT, start, target, FRAMES)
     assert traj.limits.ok
     g_bp = platform_of_tool(FRAMES.tool, FRAMES.work, g_wt)
