@@ -6,6 +6,7 @@ maps them one-to-one), a human sentence and a ``details`` mapping of plain JSON 
 
 from __future__ import annotations
 
+import json
 from typing import Any, ClassVar
 
 
@@ -61,3 +62,32 @@ class PlanningFailedError(PrrsError):
     """A solver (ruckig, toppra, OSQP) failed; carries its status."""
 
     code = "planning_failed"
+
+
+def describe(v: Any, limit: int = 60) -> str:
+    """A JSON value for a message: its JSON type and its text, cut to ``limit`` characters
+    (a value may be a 64 kB list)."""
+    try:
+        text = json.dumps(v)
+    except (TypeError, ValueError, RecursionError):  # not JSON (a caller's own object)
+        text = f"<{type(v).__name__}>"
+    if len(text) > limit:
+        text = text[: limit - 1] + "…"
+    return f"{json_type(v)} {text}"
+
+
+def json_type(v: Any) -> str:
+    """The JSON type of a decoded value: null, boolean, number, string, array or object."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "boolean"
+    if isinstance(v, int | float):
+        return "number"
+    if isinstance(v, str):
+        return "string"
+    if isinstance(v, list | tuple):
+        return "array"
+    if isinstance(v, dict):
+        return "object"
+    return type(v).__name__

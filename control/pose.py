@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from control.errors import InvalidRequestError
+from control.errors import InvalidRequestError, describe
 
 Array = NDArray[np.float64]
 
@@ -75,14 +75,28 @@ class Pose:
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "pose") -> Pose:
-        """A pose from the protocol's ``{"position": [3], "rpy": [3]}`` (SI units)."""
+        """A pose from the protocol's ``{"position": [3], "rpy": [3]}`` (SI units; ``rpy``
+        defaults to zeros).
+
+        Raises :class:`InvalidRequestError` whatever ``d`` is, with ``details["field"]``
+        naming the wrong field: ``where`` itself, ``where.position``, ``where.rpy`` or the
+        first unknown field.
+        """
         if not isinstance(d, dict):
-            raise InvalidRequestError(f"{where}: expected an object with position and rpy")
-        unknown = set(d) - {"position", "rpy"}
+            raise InvalidRequestError(
+                f"{where}: expected an object with position and rpy, got {describe(d)}",
+                field=where,
+            )
+        unknown = sorted(str(k) for k in d if k not in ("position", "rpy"))
         if unknown:
-            raise InvalidRequestError(f"{where}: unknown field(s) {sorted(unknown)}")
+            raise InvalidRequestError(
+                f"{where}: unknown field(s) {unknown}; allowed: ['position', 'rpy']",
+                field=f"{where}.{unknown[0]}",
+            )
+        if "position" not in d:
+            raise InvalidRequestError(f"{where}.position: missing", field=f"{where}.position")
         vals = [
-            *_vector3(d.get("position"), f"{where}.position"),
+            *_vector3(d["position"], f"{where}.position"),
             *_vector3(d.get("rpy", [0.0, 0.0, 0.0]), f"{where}.rpy"),
         ]
         return cls.from_array(vals)
@@ -99,16 +113,24 @@ class Pose:
 
 
 def _vector3(v: Any, where: str) -> list[float]:
-    """Three finite JSON numbers (booleans are not numbers here), or a typed error."""
-    if (
-        isinstance(v, list)
-        and len(v) == 3
-        and all(isinstance(e, int | float) and not isinstance(e, bool) for e in v)
-    ):
-        try:
-            vals = [float(e) for e in v]
-        except OverflowError:  # an integer too large for a double
-            vals = [np.inf]
-        if all(np.isfinite(vals)):
-            return vals
-    raise InvalidRequestError(f"{where}: expected 3 finite numbers, got {v!r}", field=where)
+    """Three finite JSON numbers (booleans are not numbers here), or a typed error naming
+    ``where`` (and, in the message, which element is wrong)."""
+    if not isinstance(v, list) or len(v) != 3:
+        got = f"{len(v)} elements" if isinstance(v, list) else describe(v)
+        raise InvalidRequestError(
+            f"{where}: expected an array of 3 finite numbers, got {got}", field=where
+        )
+    vals: list[float] = []
+    for i, e in enumerate(v):
+        x = np.nan
+        if isinstance(e, int | float) and not isinstance(e, bool):
+            try:
+                x = float(e)
+            except OverflowError:  # an integer too large for a double
+                pass
+        if not np.isfinite(x):
+            raise InvalidRequestError(
+                f"{where}[{i}]: expected a finite number, got {describe(e)}", field=where
+            )
+        vals.append(x)
+    return vals

@@ -5,10 +5,16 @@ Protocol v1 (SI units):
 - ``{"kind": "ptp", "target": POSE, "speed": 0..1, "tag": str, "start": POSE}``
 - ``{"kind": "path", "waypoints": [POSE, ...], "speed": ..., "tag": ..., "start": POSE}``
 
-POSE = ``{"position": [x, y, z], "rpy": [r, p, y]}``. ``speed`` (default 1) scales the
-platform limits as a time scale; ``tag`` is echoed back; ``start`` (offline planning
-only, default home) is the rest pose the plan starts from. Anything else, a wrong type,
-NaN or infinity, too many waypoints or too large a body is an ``invalid_request``.
+POSE = ``{"position": [x, y, z], "rpy": [r, p, y]}``. ``speed`` (default 1, at least
+:data:`MIN_SPEED`) scales the platform limits as a time scale; ``tag`` (a string) is echoed
+back; ``start`` (offline planning only, default home) is the rest pose the plan starts
+from. Anything else, a wrong type, NaN or infinity, too many waypoints or too large a body
+is an ``invalid_request`` naming the field (``details["field"]``).
+
+The validation is total: whatever JSON value stands in any place of the body, at any depth
+(a list or an object where a string or a number belongs, ``null``, a boolean, a number of
+4,300 digits), the only exception :func:`parse_request` raises is
+:class:`~control.errors.InvalidRequestError`.
 """
 
 from __future__ import annotations
@@ -18,12 +24,15 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from control.errors import InvalidRequestError
+from control.errors import InvalidRequestError, describe
 from control.pose import Pose
 
 MAX_WAYPOINTS = 64
 MAX_BODY_BYTES = 64 * 1024
 MAX_TAG_LENGTH = 200
+#: The slowest speed: 1/100 of the limits' time scale (a 1 cm move then takes ~25 s; at
+#: 1e-3 it took 252 s and 250,000 samples to plan, below 1e-6 ruckig fails).
+MIN_SPEED = 0.01
 _KINDS = {"ptp": {"target"}, "path": {"waypoints"}}
 _COMMON = {"kind", "speed", "tag", "start"}
 
@@ -58,7 +67,14 @@ def _reject_constant(name: str) -> float:
 
 def decode_json(body: bytes | str, *, max_bytes: int = MAX_BODY_BYTES) -> Any:
     """Strict JSON: UTF-8, at most ``max_bytes``, no NaN/Infinity, no absurd nesting."""
-    raw = body.encode() if isinstance(body, str) else bytes(body)
+    if isinstance(body, str):
+        raw = body.encode("utf-8", "surrogatepass")
+    elif isinstance(body, bytes | bytearray | memoryview):
+        raw = bytes(body)
+    else:
+        raise InvalidRequestError(
+            f"body: expected JSON text or bytes, got {type(body).__name__}", field="body"
+        )
     if len(raw) > max_bytes:
         raise InvalidRequestError(
             f"body: {len(raw)} bytes, over the limit of {max_bytes}", field="body", size=len(raw)
@@ -67,7 +83,7 @@ def decode_json(body: bytes | str, *, max_bytes: int = MAX_BODY_BYTES) -> Any:
         return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
     except InvalidRequestError:
         raise
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except ValueError as exc:  # not UTF-8, not JSON, or an integer of over 4,300 digits
         raise InvalidRequestError(f"body: not valid JSON ({exc})", field="body") from None
     except RecursionError:
         raise InvalidRequestError("body: JSON nested too deeply", field="body") from None
@@ -84,31 +100,37 @@ def _is_number(v: Any) -> bool:
 
 
 def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = True) -> MotionRequest:
-    """Validate a motion request body (bytes, text or an already decoded object)."""
+    """Validate a motion request body (bytes, text or an already decoded object).
+
+    Raises :class:`~control.errors.InvalidRequestError` and nothing else; its
+    ``details["field"]`` names the first field found wrong (``body`` for the whole).
+    """
     d = body if isinstance(body, dict) else decode_json(body)
     if not isinstance(d, dict):
-        raise InvalidRequestError("body: expected a JSON object", field="body")
+        raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}", field="body")
     kind = d.get("kind")
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         raise InvalidRequestError(
-            f"kind: got {kind!r}; expected one of {sorted(_KINDS)}", field="kind"
+            f"kind: got {describe(kind)}; expected one of {sorted(_KINDS)}", field="kind"
         )
     allowed = _COMMON | _KINDS[kind]
-    unknown = sorted(set(d) - allowed)
+    unknown = sorted(str(k) for k in d if k not in allowed)
     if unknown:
         raise InvalidRequestError(
             f"unknown field(s) {unknown} for kind {kind!r}; allowed: {sorted(allowed)}",
             field=unknown[0],
         )
     speed = d.get("speed", 1.0)
-    if not _is_number(speed) or not 0.0 < float(speed) <= 1.0:
+    if not _is_number(speed) or not MIN_SPEED <= float(speed) <= 1.0:
         raise InvalidRequestError(
-            f"speed: got {speed!r}; expected a number in (0, 1]", field="speed"
+            f"speed: got {describe(speed)}; expected a number in [{MIN_SPEED:g}, 1]",
+            field="speed",
         )
     tag = d.get("tag")
-    if tag is not None and (not isinstance(tag, str) or len(tag) > MAX_TAG_LENGTH):
+    if "tag" in d and (not isinstance(tag, str) or len(tag) > MAX_TAG_LENGTH):
         raise InvalidRequestError(
-            f"tag: expected a string of at most {MAX_TAG_LENGTH} characters", field="tag"
+            f"tag: got {describe(tag)}; expected a string of at most {MAX_TAG_LENGTH} characters",
+            field="tag",
         )
     start = None
     if "start" in d:
@@ -128,8 +150,8 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
         w = d.get("waypoints")
         if not isinstance(w, list) or not 1 <= len(w) <= MAX_WAYPOINTS:
             raise InvalidRequestError(
-                f"waypoints: expected a list of 1 to {MAX_WAYPOINTS} poses, got "
-                f"{len(w) if isinstance(w, list) else type(w).__name__}",
+                f"waypoints: expected an array of 1 to {MAX_WAYPOINTS} poses, got "
+                + (f"{len(w)}" if isinstance(w, list) else describe(w)),
                 field="waypoints",
             )
         waypoints = tuple(Pose.from_dict(p, f"waypoints[{i}]") for i, p in enumerate(w))

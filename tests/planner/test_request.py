@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import copy
 import json
+from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from control import InvalidRequestError
-from planner.request import MAX_BODY_BYTES, MAX_WAYPOINTS, parse_request
+from control.errors import json_type
+from planner.request import (
+    MAX_BODY_BYTES,
+    MAX_TAG_LENGTH,
+    MAX_WAYPOINTS,
+    MIN_SPEED,
+    parse_request,
+)
 
 POSE = {"position": [0.0, 0.05, -0.12], "rpy": [0.0, 0.0, 0.02]}
 
@@ -35,7 +46,15 @@ def test_valid_requests_parse() -> None:
         ),
         (b'{"kind": "ptp", "target": {"position": [true, 0, 0]}}', "target.position"),
         (b'{"kind": "ptp", "target": {"position": [0, 0]}}', "target.position"),
-        (b'{"kind": "ptp", "target": {"position": [0, 0, 0], "quat": [1, 0, 0, 0]}}', None),
+        (
+            b'{"kind": "ptp", "target": {"position": [0, 0, 0], "quat": [1, 0, 0, 0]}}',
+            "target.quat",
+        ),
+        (b'{"kind": "ptp", "target": {"position": [0, 0, 0]}, "tag": null}', "tag"),
+        (b'{"kind": [], "target": {"position": [0, 0, 0]}}', "kind"),
+        (b'{"kind": {"a": 1}, "target": {"position": [0, 0, 0]}}', "kind"),
+        (b'{"kind": "ptp", "target": [[0, 0, 0]]}', "target"),
+        (b'{"kind": "path", "waypoints": [{"position": [0, 0, 0]}, []]}', "waypoints[1]"),
         (b'{"kind": "jump", "target": {}}', "kind"),
         (b'{"target": {"position": [0, 0, 0]}}', "kind"),
         (b'{"kind": "ptp"}', "target"),
@@ -72,3 +91,197 @@ def test_service_requests_may_not_carry_a_start_pose() -> None:
     """Online, the robot starts where it is: a start pose is refused, not ignored."""
     with pytest.raises(InvalidRequestError, match="start"):
         parse_request({"kind": "ptp", "target": POSE, "start": POSE}, allow_start=False)
+
+
+def test_numbers_beyond_what_python_parses_are_invalid_requests() -> None:
+    """An integer of more than 4,300 digits makes json.loads raise a plain ValueError: it
+    is an invalid_request on the body, like any other body JSON cannot hold."""
+    body = b'{"kind": "ptp", "target": {"position": [1' + b"0" * 5000 + b", 0, 0]}}"
+    with pytest.raises(InvalidRequestError) as err:
+        parse_request(body)
+    assert err.value.details["field"] == "body"
+
+
+@pytest.mark.parametrize("speed", [0.0, 1e-300, 1e-6, MIN_SPEED / 2, 1.0 + 1e-9])
+def test_speeds_out_of_range_are_refused(speed: float) -> None:
+    """Speeds below MIN_SPEED (ruckig fails below 1e-6; 1e-3 took 250,000 samples) or
+    above 1 are refused; MIN_SPEED and 1 themselves are accepted."""
+    with pytest.raises(InvalidRequestError) as err:
+        parse_request({"kind": "ptp", "target": POSE, "speed": speed})
+    assert err.value.details["field"] == "speed"
+    for ok in (MIN_SPEED, 1):
+        assert parse_request({"kind": "ptp", "target": POSE, "speed": ok}).speed == ok
+
+
+def test_unknown_pose_fields_and_a_missing_position_are_named() -> None:
+    """Inside a pose the field is named with its path, e.g. ``waypoints[1].quat``."""
+    bad = {"position": [0, 0, -0.1], "quat": [1, 0, 0, 0]}
+    for body, field in [
+        ({"kind": "path", "waypoints": [POSE, bad]}, "waypoints[1].quat"),
+        ({"kind": "ptp", "target": {"rpy": [0, 0, 0]}}, "target.position"),
+        ({"kind": "ptp", "target": POSE, "start": {}}, "start.position"),
+    ]:
+        with pytest.raises(InvalidRequestError) as err:
+            parse_request(body)
+        assert err.value.details["field"] == field, err.value.message
+
+
+# ---- type confusion: any value, at any depth, replaced by one of another JSON type -----
+
+TYPE_CONFUSED = settings(max_examples=1000, deadline=None, derandomize=True)
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+json_scalars = st.none() | st.booleans() | st.integers() | finite | st.text(max_size=12)
+json_values = st.recursive(
+    json_scalars,
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
+    max_leaves=8,
+)
+#: A value of each JSON type (arrays and objects of any values, nested).
+OF_TYPE = {
+    "null": st.none(),
+    "boolean": st.booleans(),
+    "number": st.integers() | finite,
+    "string": st.text(max_size=12),
+    "array": st.lists(json_values, max_size=3),
+    "object": st.dictionaries(st.text(max_size=8), json_values, max_size=3),
+}
+
+
+@st.composite
+def poses(draw: st.DrawFn) -> dict[str, Any]:
+    def vector(bound: float) -> Any:
+        return st.lists(st.floats(-bound, bound), min_size=3, max_size=3)
+
+    pose: dict[str, Any] = {"position": draw(vector(0.2))}
+    if draw(st.booleans()):
+        pose["rpy"] = draw(vector(0.1))
+    return pose
+
+
+@st.composite
+def valid_bodies(draw: st.DrawFn) -> dict[str, Any]:
+    """A valid request (offline: it may carry a start pose), every optional field maybe."""
+    body: dict[str, Any] = {"kind": draw(st.sampled_from(["ptp", "path"]))}
+    if body["kind"] == "ptp":
+        body["target"] = draw(poses())
+    else:
+        body["waypoints"] = draw(st.lists(poses(), min_size=1, max_size=4))
+    if draw(st.booleans()):
+        body["speed"] = draw(st.floats(MIN_SPEED, 1.0) | st.just(1))
+    if draw(st.booleans()):
+        body["tag"] = draw(st.text(max_size=MAX_TAG_LENGTH))
+    if draw(st.booleans()):
+        body["start"] = draw(poses())
+    return body
+
+
+Path = tuple[str | int, ...]
+
+
+def places(value: Any, path: Path = ()) -> list[Path]:
+    """Every place in a JSON value, the root included, as the keys and indices to it."""
+    out = [path]
+    if isinstance(value, dict):
+        for k, v in value.items():
+            out += places(v, (*path, k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            out += places(v, (*path, i))
+    return out
+
+
+def field_of(path: Path) -> str:
+    """The field an error must name when the value at ``path`` is of the wrong type."""
+    if not path:
+        return "body"
+    head, rest = path[0], path[1:]
+    if head == "waypoints" and rest:
+        head, rest = f"waypoints[{rest[0]}]", rest[1:]
+    return f"{head}.{rest[0]}" if rest else str(head)
+
+
+def get(value: Any, path: Path) -> Any:
+    for k in path:
+        value = value[k]
+    return value
+
+
+def replaced(value: Any, path: Path, new: Any) -> Any:
+    if not path:
+        return new
+    out = copy.deepcopy(value)
+    get(out, path[:-1])[path[-1]] = new
+    return out
+
+
+@st.composite
+def type_confused(draw: st.DrawFn, n: int = 1) -> tuple[Any, set[str]]:
+    """A valid body with up to ``n`` places of it (at any depth, none inside another) given
+    a value of another JSON type; the fields an error may name."""
+    body: Any = draw(valid_bodies())
+    where = places(body) if n == 1 else places(body)[1:]
+    chosen = draw(st.lists(st.sampled_from(where), min_size=1, max_size=n, unique=True))
+    chosen = [p for p in chosen if not any(q != p and p[: len(q)] == q for q in chosen)]
+    out = body
+    for path in chosen:
+        old = json_type(get(body, path))
+        new = draw(OF_TYPE[draw(st.sampled_from([t for t in OF_TYPE if t != old]))])
+        out = replaced(out, path, new)
+    return out, {field_of(path) for path in chosen}
+
+
+def _refused(body: Any) -> InvalidRequestError:
+    """The error parse_request raises for ``body`` given as JSON bytes and as an object;
+    the same both ways."""
+    errors = []
+    for form in (json.dumps(body).encode(), body):
+        try:
+            parse_request(form)
+        except InvalidRequestError as exc:
+            errors.append(exc)
+        else:
+            raise AssertionError(f"accepted {body!r}")
+    assert errors[0].details == errors[1].details
+    return errors[0]
+
+
+@given(valid_bodies())
+@settings(max_examples=300, deadline=None, derandomize=True)
+def test_generated_valid_bodies_parse(body: dict[str, Any]) -> None:
+    """The bodies the type confusion starts from are valid, as bytes and as objects."""
+    assert parse_request(json.dumps(body)).to_dict()["kind"] == body["kind"]
+    assert parse_request(body).kind == body["kind"]
+
+
+@settings(max_examples=500, deadline=None, derandomize=True)
+@given(body=valid_bodies(), values=st.fixed_dictionaries(OF_TYPE))
+def test_a_value_of_the_wrong_type_anywhere_is_an_invalid_request_naming_it(
+    body: dict[str, Any], values: dict[str, Any]
+) -> None:
+    """Every place of a valid body (a field, a pose's field, an element of a vector or of
+    the waypoints, the body itself), one at a time, given a value of each other JSON type:
+    InvalidRequestError, never another exception, with ``details["field"]`` the field of
+    that place. (About 80 cases per body: 500 bodies make some 40,000 cases.)"""
+    for path in places(body):
+        old = json_type(get(body, path))
+        for kind, new in values.items():
+            if kind == old:
+                continue
+            err = _refused(replaced(body, path, new))
+            assert err.code == "invalid_request"
+            assert err.details["field"] == field_of(path), (path, kind, err.message)
+            assert len(err.message) < 400  # values are described, not dumped whole
+
+
+@TYPE_CONFUSED
+@given(type_confused(n=3))
+def test_several_wrong_types_give_an_invalid_request_naming_one_of_them(
+    case: tuple[Any, set[str]],
+) -> None:
+    """Up to three places confused at once: an InvalidRequestError naming one of them."""
+    body, fields = case
+    err = _refused(body)
+    assert err.details["field"] in fields, (err.details, err.message)
