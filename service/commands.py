@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -283,6 +284,47 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
+def plant_argv(args: argparse.Namespace) -> list[str]:
+    """The flags of :func:`add_plant_args` again, for a ``prrs sim`` child process."""
+    out = ["--mass-scale", repr(args.mass_scale), "--seed", str(args.seed)]
+    if args.payload:
+        out += ["--payload", repr(args.payload)]
+        out += ["--payload-offset", *map(repr, args.payload_offset)]
+    out += ["--friction", *map(repr, args.friction), "--noise", *map(repr, args.noise)]
+    if args.disturbance:
+        out += ["--disturbance", *map(repr, args.disturbance)]
+        out += ["--disturbance-after", repr(args.disturbance_after)]
+    if args.force_limit is not None:
+        out += ["--force-limit", repr(args.force_limit)]
+    return out
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``prrs run SCRIPT.json``: the script headless on the simulated clock."""
+    import tempfile
+
+    from service.runner import SimRun, format_report, run_script
+    from service.script import load_script
+
+    steps = load_script(args.script)  # a bad script: exit 2 before anything starts
+    robot = load_robot(args.robot)
+    tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
+    serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
+    try:
+        with SimRun(tmp, robot_file=args.robot, plant_args=plant_argv(args),
+                    serve_args=serve) as run:  # fmt: skip
+            report = run_script(run, steps, robot)
+    except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback
+        print("prrs run: interrupted; every process it started is stopped", file=sys.stderr)
+        return 130
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(format_report(report))
+        print(f"logs in {tmp}")
+    return 0 if report.ok else 1
+
+
 def add_clock(p: argparse.ArgumentParser, default: str) -> None:
     """``--clock`` and ``--sim-timeout``: which clock a process runs on."""
     p.add_argument("--clock", choices=("wall", "sim"), default=default,
@@ -373,6 +415,13 @@ def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
     p.add_argument("file", metavar="FILE.json", help='{"waypoints": [POSE, ...]} or a request')
     p.add_argument("--speed", type=float)
     p.add_argument("--no-wait", action="store_true")
+    p = sub.add_parser("run", help="run a script headless on the simulated clock")
+    add_robot(p)
+    p.add_argument("script", metavar="SCRIPT.json", help='{"steps": [STEP, ...]} (see README)')
+    p.add_argument("--json", action="store_true", help="the report as JSON")
+    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run's diagnostics")
+    p.set_defaults(func=cmd_run, clock="sim")
+    add_plant_args(p)
     net("stop", "jerk-limited stop from whatever state", cmd_stop)
     net("reset", "clear a fault after a stop", cmd_reset)
     net("status", "the service's state and fault", cmd_status)

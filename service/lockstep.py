@@ -74,7 +74,7 @@ class LockstepDrives:
         self._stop = threading.Event()
         self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
         self._covered = -math.inf  # end of the time the setpoints received cover [s]
-        self._heard_service = time.monotonic()
+        self._heard_service: float | None = None  # wall time; None: no service yet
         self._hash = hashlib.sha256()
         self.steps = 0
         self.rejected = 0
@@ -259,13 +259,19 @@ class LockstepDrives:
 
     def _alive(self) -> None:
         """While time stands still (under the lock): repeat the last feedback, say we are
-        alive, and brake if the service has been silent too long while we wait for it."""
+        alive, and brake if the service has been silent too long while we wait for it
+        (one that never was has not died: the service may still be starting)."""
+        if self._heard_service is None:  # no service yet: nothing has died
+            return self._repeat()
         waiting_for_service = self._covered < min(self._until, self.plant.now + self.cfg.period)
         silent = time.monotonic() - self._heard_service
         if waiting_for_service and silent > self.cfg.sim_timeout and not self.plant.braked:
             self.plant.brake(f"no setpoint and no sign of the service for {silent:.1f} s")
             log.warning("drives braked at t = %.3f: %s", self.plant.now, self.plant.brake_reason)
             self._last_msg = {**self._last_msg, "braked": True}
+        self._repeat()
+
+    def _repeat(self) -> None:
         if self._last_msg:
             self._pub.put(encode({**self._last_msg, "repeat": True}))
         self._pub_alive.put(encode({"who": "drives", "t": self.plant.now}))

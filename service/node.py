@@ -304,8 +304,9 @@ class MotionService:
         """Tell of the motions a splice at ``at`` replaced (cut short, or still settling)."""
         for seg in replaced:
             if seg.motion_id is not None:
+                err = self.goals.max_following(seg.motion_id)
                 self.goals.forget(seg.motion_id)
-                self._emit("motion_replaced", seg.motion_id, by=by, at=at)
+                self._emit("motion_replaced", seg.motion_id, by=by, at=at, max_following_error=err)
         fb = self._feedback
         q, qd = (fb[1], fb[2]) if fb is not None else (None, None)
         for event, mid, detail in self.goals.resolve(

@@ -1,0 +1,371 @@
+"""A service and simulated drives on the simulated clock, with time handed out by a runner.
+
+:class:`SimRun` starts ``prrs serve`` and ``prrs sim`` with ``--clock sim`` on loopback,
+the drives with a time budget of 0: nothing moves until the runner says "run until T"
+(``{ns}/sim/run``). The runner then waits until the *service* has processed the
+feedback at T, so a request it sends next is handled at ``now = T`` exactly, on any host.
+That is what makes a run repeatable to the bit (``shared/notes/sim-clock.md``).
+
+:func:`run_script` plays a script (:mod:`service.script`) on it and reports each step's
+outcome; ``prrs run``, ``prrs demo`` and :mod:`service.testing` are built on the two.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.errors import PrrsError
+from control.pose import Pose
+from control.robot import Robot
+from service.client import Client, ServiceTimeoutError
+from service.launch import LocalStack
+from service.script import Step
+
+#: Simulated time between looks for the end of a motion [s].
+END_POLL = 0.010
+#: How long past its planned end a motion may take to end before the run gives up [s]
+#: (the goal time, 0.5 s by default, decides long before).
+END_PATIENCE = 10.0
+
+_ENDINGS = ("motion_finished", "motion_failed", "motion_replaced")
+
+
+class RunError(PrrsError):
+    """The run could not go on (a process died, time did not advance)."""
+
+    code = "run_failed"
+
+
+class SimRun:
+    """The stack on the simulated clock, and the time budget (see the module docstring)."""
+
+    def __init__(
+        self,
+        tmp: Path,
+        *,
+        robot_file: str | None = None,
+        plant_args: Sequence[str] = (),
+        serve_args: Sequence[str] = (),
+        record: bool = False,
+        wall_timeout: float = 120.0,
+    ) -> None:
+        robot = ("--robot", robot_file) if robot_file else ()
+        self.stack = LocalStack(
+            tmp,
+            serve_args=(*robot, *serve_args),
+            sim_args=(*robot, "--until", "0", *plant_args),
+            clock="sim",
+            record=record,
+        )
+        self.client: Client = self.stack.client
+        self.wall_timeout = wall_timeout
+        self.t = 0.0
+        self.events: list[dict[str, Any]] = []
+        self._seq = -1
+
+    def close(self) -> None:
+        self.stack.close()
+
+    def __enter__(self) -> SimRun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- time ------------------------------------------------------------------------
+
+    def drives(self, until: float | None = None) -> dict[str, Any]:
+        """The drives' report (time, feedback hash, true pose); with ``until``, first set
+        the budget to it."""
+        body = {} if until is None else {"until": until}
+        payload = json.dumps(body).encode()
+        for reply in self.stack.session.get(self.stack.keys["sim_run"], payload=payload,
+                                            timeout=10.0):  # fmt: skip
+            if reply.ok is not None:
+                msg: dict[str, Any] = json.loads(reply.ok.payload.to_bytes())
+                if not msg.get("ok"):
+                    raise RunError(f"the drives refused the budget: {msg.get('error')}")
+                return msg
+        raise RunError(f"no reply from the simulated drives; logs in {self.stack.tmp}")
+
+    def run_until(self, t: float) -> None:
+        """Let simulated time run to ``t`` [s] and wait until the service has processed it.
+        Does nothing if time is already there."""
+        t = round(t, 9)
+        if t <= self.t:
+            return
+        self.drives(until=t)
+        deadline = time.monotonic() + self.wall_timeout
+        while True:
+            s = self.client.status()
+            if s["t"] >= t - 1e-9:
+                self.t = float(s["t"])
+                return
+            if time.monotonic() > deadline:
+                raise RunError(
+                    f"simulated time stayed at {s['t']:.3f} s, short of {t:.3f} s, for "
+                    f"{self.wall_timeout:g} s of wall time; logs in {self.stack.tmp}"
+                )
+            time.sleep(0.001)
+
+    def advance(self, dt: float) -> None:
+        self.run_until(self.t + dt)
+
+    # ---- requests and events ---------------------------------------------------------
+
+    def new_events(self) -> list[dict[str, Any]]:
+        """Events since the last call, in order (from ``{ns}/events/recent``, so none is
+        lost to a congested subscription)."""
+        reply = self.client.request("recent", {"since": self._seq})
+        new: list[dict[str, Any]] = reply["events"]
+        if new and new[0]["seq"] != self._seq + 1:
+            raise RunError(f"events {self._seq + 1}..{new[0]['seq'] - 1} were lost")
+        if new:
+            self._seq = new[-1]["seq"]
+        self.events.extend(new)
+        return new
+
+    def wait(self, motion_id: str, *, end: float | None = None) -> dict[str, Any]:
+        """Run time until ``motion_id`` ends (finished, failed, replaced); returns that
+        event. ``end``: its planned end, where to look first."""
+        if end is not None:
+            self.run_until(math.ceil(end / 1e-3 - 1e-6) * 1e-3)
+        limit = self.t + END_PATIENCE + (0.0 if end is None else max(0.0, end - self.t))
+        while True:
+            self.new_events()
+            for e in reversed(self.events):
+                if e["motion_id"] == motion_id and e["event"] in _ENDINGS:
+                    return e
+                if e["event"] == "motion_started" and e["motion_id"] == motion_id:
+                    break
+            if self.t > limit:
+                raise RunError(f"motion {motion_id} did not end by t = {self.t:.3f} s")
+            self.advance(END_POLL)
+
+    def wait_stopped(self, since_seq: int) -> dict[str, Any]:
+        """Run time until a ``stopped`` event numbered after ``since_seq``."""
+        limit = self.t + END_PATIENCE
+        while True:
+            self.new_events()
+            for e in self.events:
+                if e["seq"] > since_seq and e["event"] == "stopped":
+                    return e
+            if self.t > limit:
+                raise RunError(f"the stop did not end by t = {self.t:.3f} s")
+            self.advance(END_POLL)
+
+    def true_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The simulated platform's true pose now (position, rotation)."""
+        d = self.drives()
+        return np.asarray(d["true_position"]), np.asarray(d["true_rotation"]).reshape(3, 3)
+
+
+@contextmanager
+def sim_run(tmp: Path, **kwargs: Any) -> Iterator[SimRun]:
+    run = SimRun(tmp, **kwargs)
+    try:
+        yield run
+    finally:
+        run.close()
+
+
+# ---- scripts ---------------------------------------------------------------------------
+
+
+@dataclass
+class MotionRow:
+    """One step's outcome in the report of ``prrs run``."""
+
+    step: int  # 1-based
+    motion_id: str | None
+    kind: str | None
+    tag: str | None
+    outcome: str | None = None  # finished, replaced, stopped, failed, refused
+    duration: float | None = None
+    max_following_error: float | None = None
+    final_position_error: float | None = None
+    final_angle_error: float | None = None
+    peak_force: float | None = None
+    error: dict[str, Any] | None = None
+    starts_at: float | None = None
+    binding_limit: str | None = None
+
+    def report(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class RunReport:
+    ok: bool
+    sim_time: float
+    wall_time: float
+    feedback_sha256: str
+    motions: list[MotionRow] = field(default_factory=list)
+    fault: dict[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "clock": "sim",
+            "sim_time": self.sim_time,
+            "wall_time": self.wall_time,
+            "feedback_sha256": self.feedback_sha256,
+            "motions": [m.report() for m in self.motions],
+            "fault": self.fault,
+        }
+
+
+def _outcome(row: MotionRow, end: dict[str, Any], events: list[dict[str, Any]]) -> None:
+    d = end["detail"]
+    row.max_following_error = d.get("max_following_error")
+    if end["event"] == "motion_finished":
+        row.outcome = "finished"
+        row.final_position_error = d.get("position_error")
+        row.final_angle_error = d.get("angle_error")
+    elif end["event"] == "motion_failed":
+        row.outcome = "failed"
+        row.error = {"code": d.get("code", "failed"), "message": d.get("message", "")}
+    else:  # replaced: by a later motion, or by a stop (requested, or a fault's)
+        row.outcome = "stopped" if d.get("by") == "stop" else "replaced"
+        faults = [e for e in events if e["event"] == "fault" and e["seq"] < end["seq"]
+                  and e["t"] >= (row.starts_at or 0.0)]  # fmt: skip
+        if faults and row.outcome == "stopped":
+            f = faults[-1]["detail"]
+            row.outcome = "failed"
+            row.error = {"code": f.get("code"), "message": f.get("message")}
+
+
+def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
+    """Play ``steps`` on ``run`` (see :mod:`service.script`) and report every step."""
+    began = time.monotonic()
+    rows: list[MotionRow] = []
+    open_rows: dict[str, MotionRow] = {}  # motion id → its row, until it ends
+    sent_by_script: set[str] = set()  # what the script's own later steps replaced
+    prev_start = 0.0
+    prev_motion: str | None = None
+    prev_stop_seq: int | None = None
+
+    def settle_ended() -> None:
+        for e in run.events:
+            mid = e["motion_id"]
+            if mid in open_rows and e["event"] in _ENDINGS:
+                _outcome(open_rows.pop(mid), e, run.events)
+
+    for step in steps:
+        if step.at is not None:
+            run.run_until(step.at)
+        elif step.after is not None:
+            run.run_until(prev_start + step.after)
+        elif prev_motion is not None and prev_motion in open_rows:
+            row = open_rows[prev_motion]
+            run.wait(prev_motion, end=(row.starts_at or 0.0) + (row.duration or 0.0))
+        elif prev_stop_seq is not None:
+            run.wait_stopped(prev_stop_seq)
+        run.new_events()
+        settle_ended()
+        body = step.body
+        row = MotionRow(step.index + 1, None, body.get("kind") if step.action == "request"
+                        else "stop", body.get("tag") if isinstance(body.get("tag"), str)
+                        else None)  # fmt: skip
+        rows.append(row)
+        prev_motion, prev_stop_seq = None, None
+        seq_before = run.events[-1]["seq"] if run.events else -1
+        try:
+            if step.action == "request":
+                reply = run.client.request("motion", body)
+            else:
+                reply = run.client.request("stop", {})
+        except ServiceTimeoutError:
+            raise
+        except PrrsError as exc:
+            row.outcome, row.error = "refused", {"code": exc.code, "message": exc.message}
+            prev_start = run.t
+            continue
+        sent_by_script.update(open_rows)  # whatever runs now was replaced by the script
+        prev_start = float(reply["starts_at"])
+        row.starts_at, row.duration = prev_start, float(reply["duration"])
+        if step.action == "request":
+            row.motion_id = reply["motion_id"]
+            row.kind = reply.get("kind", row.kind)
+            row.binding_limit = reply.get("binding_limit")
+            ratio = reply.get("limit_ratios", {}).get("slider_force")
+            if ratio is not None:
+                row.peak_force = float(ratio) * robot.limits.slider.force
+            open_rows[reply["motion_id"]] = row
+            prev_motion = reply["motion_id"]
+        else:
+            row.motion_id = None
+            prev_stop_seq = seq_before
+            row.outcome = "finished"
+    # The last step's motion, and any still running, to their ends.
+    for mid in list(open_rows):
+        row = open_rows[mid]
+        end = run.wait(mid, end=(row.starts_at or 0.0) + (row.duration or 0.0))
+        _outcome(open_rows.pop(mid), end, run.events)
+    if prev_stop_seq is not None:
+        run.wait_stopped(prev_stop_seq)
+    run.new_events()
+    status = run.client.status()
+    drives = run.drives()
+    fault = status.get("fault")
+    ok = fault is None and all(
+        r.outcome == "finished"
+        or (r.outcome in ("replaced", "stopped") and r.motion_id in sent_by_script)
+        for r in rows
+    )
+    return RunReport(ok, float(drives["t"]), time.monotonic() - began,
+                     drives["feedback_sha256"], rows, fault)  # fmt: skip
+
+
+def format_report(report: RunReport, names: Sequence[str] | None = None) -> str:
+    """The report as a table for people (µm, degrees), one row per step."""
+
+    def um(v: float | None) -> str:
+        return "–" if v is None else f"{v * 1e6:.1f} µm"
+
+    head = (f"{'step':<34} {'outcome':<9} {'duration':>9} {'binding limit':<22} "
+            f"{'peak force':>10} {'max follow err':>14} {'final pose error':>22}")  # fmt: skip
+    lines = [head, "-" * len(head)]
+    for i, r in enumerate(report.motions):
+        name = names[i] if names else f"{r.step}: {r.kind}" + (f" ({r.tag})" if r.tag else "")
+        ang = "" if r.final_angle_error is None else f"{np.degrees(r.final_angle_error):.5f}°"
+        dur = "–" if r.duration is None else f"{r.duration:.3f} s"
+        force = "–" if r.peak_force is None else f"{r.peak_force:.1f} N"
+        lines.append(
+            f"{name:<34} {r.outcome or '?':<9} {dur:>9} {r.binding_limit or '':<22} "
+            f"{force:>10} {um(r.max_following_error):>14} "
+            f"{um(r.final_position_error):>12} {ang:>9}"
+        )
+        if r.error:
+            lines.append(f"    {r.error.get('code')}: {r.error.get('message')}")
+    speed = report.sim_time / report.wall_time if report.wall_time > 0 else math.inf
+    lines.append(
+        f"simulated {report.sim_time:.3f} s in {report.wall_time:.2f} s of wall time "
+        f"({speed:.2f} simulated seconds per wall second); feedback sha256 "
+        f"{report.feedback_sha256[:16]}…"
+    )
+    if report.fault:
+        lines.append(f"fault latched: {report.fault.get('code')}: {report.fault.get('message')}")
+    lines.append("run " + ("ok" if report.ok else "NOT ok"))
+    return "\n".join(lines)
+
+
+def target_pose(body: dict[str, Any]) -> Pose | None:
+    """Where a motion body ends (ptp target or last waypoint), if it says so."""
+    try:
+        if body.get("kind") == "ptp":
+            return Pose.from_dict(body["target"], "target")
+        if body.get("kind") == "path":
+            return Pose.from_dict(body["waypoints"][-1], "waypoints")
+    except (PrrsError, KeyError, IndexError, TypeError):
+        return None
+    return None
