@@ -381,8 +381,12 @@ __all__ = [
     "GRID_TOLERANCE",
     "MAX_DURATION",
     "MAX_POSES",
+    "MAX_TURN",
     "SAME_POSE",
     "grid_indices",
+    "interpolate",
+    "limit_series",
     "limit_violation",
     "plan_timed",
+    "tool_motion",
 ]

@@ -26,7 +26,7 @@ from control.robot import Robot
 from planner.frames import Frames
 from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp
-from planner.timed import MAX_POSES, plan_timed
+from planner.timed import MAX_POSES, grid_indices, interpolate, limit_violation, plan_timed
 from planner.trajectory import PlatformState
 from tests.planner.geometry import (
     angle_between,
@@ -302,3 +302,44 @@ def test_poses_may_be_given_as_pose_objects() -> None:
 def test_off_grid_times_within_a_nanosecond_are_on_the_grid() -> None:
     traj = plan_timed(ROBOT, START, [0.0, 0.5 + 4e-10], POSES2, FRAMES)
     assert traj.duration == 0.5
+
+
+# --- the interpolant --------------------------------------------------------------------
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.integers(1, 400), min_size=1, max_size=12),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_interpolant_passes_the_knots_and_is_clamped(gaps: list[int], seed: int) -> None:
+    """Through every knot exactly (to rounding), the start's velocity and acceleration at
+    t0, rest at the end, and continuous up to the fourth derivative at the inner knots."""
+    rng = np.random.default_rng(seed)
+    s = np.concatenate([[0.0], np.cumsum(gaps)]).astype(float)
+    x = rng.uniform(-0.1, 0.1, (len(s), 6))
+    v0, a0 = rng.uniform(-0.2, 0.2, 6), rng.uniform(-2.0, 2.0, 6)
+    sp = interpolate(s, x, v0, a0, DT)
+    np.testing.assert_allclose(sp(s), x, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(sp(0.0, 1) / DT, v0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sp(0.0, 2) / DT**2, a0, rtol=1e-9, atol=1e-9)
+    scale = np.abs(sp(np.linspace(0, s[-1], 200), 2)).max() + 1e-30
+    assert np.abs(sp(s[-1], 1)).max() <= 1e-12 * max(1.0, s[-1])
+    assert np.abs(sp(s[-1], 2)).max() <= 1e-9 * scale
+    for nu in range(5):  # C⁴ across the inner knots
+        left, right = sp(s[1:-1] - 1e-9, nu), sp(s[1:-1] + 1e-9, nu)
+        jump = np.abs(left - right).max(initial=0.0)
+        size = np.abs(sp(np.linspace(0, s[-1], 50), nu)).max() + 1e-30
+        assert jump <= 1e-5 * size, (nu, jump, size)
+
+
+def test_grid_times_accumulated_in_floating_point_are_on_the_grid() -> None:
+    """np.cumsum of 0.001 drifts by ~1e-16 s per step: still on the grid."""
+    times = np.concatenate([[0.0], np.cumsum(np.full(5000, 0.001))])
+    m = grid_indices(times, DT, len(times))
+    np.testing.assert_array_equal(m, np.arange(5001))
+
+
+def test_limit_violation_is_none_when_every_limit_holds() -> None:
+    traj = plan_timed(ROBOT, START, [0.0, 0.5], POSES2, FRAMES)
+    assert limit_violation(ROBOT, traj) is None
