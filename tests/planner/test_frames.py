@@ -339,3 +339,31 @@ def test_an_unreachable_tool_target_names_the_target() -> None:
         plan_ptp_in_frames(
             ROBOT, PlatformState.at_rest(ROBOT.home), Pose(t0.position, (0.0, 0.0, 1.2)), fr
         )
+
+
+def test_a_retarget_no_time_scaling_can_fix_brakes_first_in_frames_too() -> None:
+    """test_ptp's state whose synchronized retarget breaks the platform acceleration norm
+    for every time scale, with the pivot 50 mm below the platform: the platform brakes to
+    rest first, then the tool moves; the plan starts in the state, keeps every limit and
+    puts the tool on target."""
+    rot0 = exp_so3(np.array([-0.05819769450472964, -0.008987066964791394, 0.00239000272906034]))
+    start = PlatformState(
+        np.array([-0.009921878944173011, -0.012748549718512275, -0.15049809999252972]),
+        rot0,
+        np.array([-0.0684352643956915, 0.49177286390193176, -0.051640304189498304,
+                  -0.033670571403234796, 0.3285575190199173, 0.37925434084320353]),
+        np.array([-0.024676671390100796, 0.1773254983119601, -0.018620675001722126,
+                  -0.012141074245442099, 0.11847263251183904, 0.13675310272997532]),
+    )  # fmt: skip
+    platform_target = Pose(
+        (-0.02562225674026245, -0.08754537948240647, -0.16364762054361748),
+        (-0.06434906741583855, -0.0031127493632762404, -0.07105315507115384),
+    )
+    fr = Frames(tool=Pose((0.0, 0.0, -0.05)))
+    traj = plan_ptp_in_frames(ROBOT, start, tool_pose(fr, platform_target), fr)
+    assert float(traj.info["via_stop"]) > 0
+    assert traj.limits.ok
+    np.testing.assert_allclose(traj.twist[0], start.twist, atol=1e-12)
+    g_end = fk_hom(traj.q[-1])
+    np.testing.assert_allclose(g_end[:3, 3], platform_target.position, atol=1e-9)
+    assert angle_between(g_end[:3, :3], rot(platform_target.rpy)) <= 1e-9
