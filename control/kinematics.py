@@ -70,7 +70,7 @@ class IKResult:
     """
 
     sliders: Array
-    joints: Array
+    _joints: Array | None  # None: solved on first use of :attr:`joints` (see there)
     status: NDArray[np.uint8]
     jacobian: Array
     scale: float
@@ -79,6 +79,16 @@ class IKResult:
     rotation: Array  # (N, 3, 3)
     _rod_x: Array
     _robot: Robot
+    _conditioned: NDArray[np.bool_] | None = None  # when the caller has measured it already
+
+    @cached_property
+    def joints(self) -> Array:
+        """(N, 6, 6) θ1…θ6 of every chain. A producer that needs only the sliders, the
+        Jacobian and the status (the planner's compiled kernel, :mod:`planner.fused`) may
+        leave them out; they are then solved here, by :func:`inverse_kinematics`."""
+        if self._joints is not None:
+            return self._joints
+        return inverse_kinematics(self._robot, self.position, self.rotation).joints
 
     @cached_property
     def rods(self) -> Array:
@@ -98,6 +108,8 @@ class IKResult:
     @cached_property
     def conditioned(self) -> NDArray[np.bool_]:
         """(N,) condition number ≤ the robot's ``max_condition`` (exact, screened cheaply)."""
+        if self._conditioned is not None:
+            return self._conditioned
         return well_conditioned(self.jacobian, self.scale, self.max_condition)
 
     @cached_property
@@ -289,7 +301,7 @@ def inverse_kinematics(robot: Robot, position: ArrayLike, rotation: ArrayLike) -
         _ik_block(robot, p[s : s + _BLOCK], R9[s : s + _BLOCK], out, slice(s, s + _BLOCK))
     return IKResult(
         sliders=out.sliders,
-        joints=out.joints,
+        _joints=out.joints,
         status=out.status,
         jacobian=out.jacobian,
         scale=robot.characteristic_length,

@@ -19,6 +19,7 @@ from control.kinematics import IKResult, inverse_kinematics
 from control.pose import Pose, rpy_from_matrix
 from control.rates import ChainRates, chain_rates
 from control.robot import Robot
+from planner import fused
 from planner.limits import LimitReport, evaluate_limits, slider_jerk
 
 Array = NDArray[np.float64]
@@ -133,16 +134,26 @@ def build_trajectory(
     model: str = "complete",
     info: dict[str, object] | None = None,
 ) -> Trajectory:
-    """Map platform samples to slider commands and measure every limit on every sample."""
+    """Map platform samples to slider commands and measure every limit on every sample.
+
+    The complete model runs through the compiled kernel of :mod:`planner.fused` when it is
+    available (one pass, no Python per sample); otherwise, and for other models, through
+    the numpy kernels of :mod:`control`, which the tests hold the compiled one to.
+    """
     ts = np.asarray(t, dtype=float)
-    ik = inverse_kinematics(robot, position, rotation)
     tw = np.asarray(twist, dtype=float)
     ac = np.asarray(accel, dtype=float)
     jk = np.asarray(jerk, dtype=float)
-    rates: ChainRates = chain_rates(robot, ik, tw, ac)
-    tau = MODELS[model](robot, ik, tw, ac, rates=rates)
-    qddd = slider_jerk(ik, rates, tw, ac, jk)
-    report = evaluate_limits(robot, ik, rates.qd, rates.qdd, qddd, tau, tw, ac, jk)
+    if model == "complete" and fused.available():
+        m = fused.map_samples(robot, np.asarray(position), np.asarray(rotation), tw, ac, jk)
+        ik, qd, qdd, qddd, tau = m.ik, m.qd, m.qdd, m.qddd, m.tau
+    else:
+        ik = inverse_kinematics(robot, position, rotation)
+        rates: ChainRates = chain_rates(robot, ik, tw, ac)
+        tau = MODELS[model](robot, ik, tw, ac, rates=rates)
+        qddd = slider_jerk(ik, rates, tw, ac, jk)
+        qd, qdd = rates.qd, rates.qdd
+    report = evaluate_limits(robot, ik, qd, qdd, qddd, tau, tw, ac, jk)
     return Trajectory(
         kind=kind,
         t=ts,
@@ -152,8 +163,8 @@ def build_trajectory(
         accel=ac,
         jerk=jk,
         q=ik.sliders,
-        qd=rates.qd,
-        qdd=rates.qdd,
+        qd=qd,
+        qdd=qdd,
         qddd=qddd,
         tau_ff=tau,
         ik=ik,

@@ -1,0 +1,460 @@
+"""One compiled pass from platform samples to slider commands: the fast path of
+:func:`planner.trajectory.build_trajectory`.
+
+Every planned sample (1 ms) goes through the complete inverse kinematics, the Jacobian,
+the chain rates, the slider jerk and the complete inverse dynamics. The numpy kernels of
+:mod:`control` do this in a few hundred elementwise passes over (6, B) arrays, which is
+memory-bound; here one numba-compiled loop over the samples does all of it per sample,
+in registers, with the same equations in the same order:
+
+- inverse kinematics: paper eq. 4–8 as in :func:`control.kinematics.inverse_kinematics`
+  (rod quadratic q_i = A_ix − σ_i √(l² − Δy² − Δz²), subproblem 2 twice, subproblem 1),
+  status flags included; Jacobian rows [n', r × n'] (eq. 14, 16);
+- conditioning: the Frobenius screen cond₂ ≤ ‖J_s‖_F ‖J_s⁻¹‖_F of
+  :func:`control.kinematics.well_conditioned`; samples it does not settle go to numpy's
+  SVD afterwards, so the flag is exact;
+- rates: q̇ = n · v_A / n_x, q̈ = (n · a_A + |ṅ|²) / n_x and the rod's ω, α in its frame
+  (:mod:`control.rates`);
+- jerk: q⃛ = (ṅ · a_A + n · j_A + 2 ṅ · n̈ − ṅ_x q̈) / n_x
+  (:func:`planner.limits.slider_jerk`);
+- forces: the complete model's virtual work, Jᵀ τ = −(W_platform + Σ W_rod) − J ᵀ L
+  (:mod:`control.dynamics`), Jᵀ solved by Gaussian elimination with partial pivoting.
+
+The numpy kernels stay the reference: ``tests/planner/test_fused.py`` compares the two
+on random motions (to 1e-9 relative). Without numba, or with ``PRRS_NUMBA=0`` in the
+environment, :func:`available` is False and the planner uses the numpy kernels. The
+compiled code is cached on disk (``cache=True``): a process pays ~0.3 s to load it, and
+only the first run on a machine compiles (a few seconds).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from control.kinematics import IKResult
+from control.robot import Robot
+
+Array = NDArray[np.float64]
+
+_njit: Any = None
+try:  # numba is a dependency, but the numpy path must keep working without it
+    if os.environ.get("PRRS_NUMBA", "1") == "0":
+        raise ImportError("PRRS_NUMBA=0")
+    import numba
+
+    _njit = numba.njit(cache=True, nogil=True, error_model="numpy")
+except ImportError:  # pragma: no cover - exercised with PRRS_NUMBA=0
+    pass
+
+
+def available() -> bool:
+    """Whether the compiled kernel is in use (numba importable and not disabled)."""
+    return _njit is not None
+
+
+@dataclass(frozen=True, eq=False)
+class _Constants:
+    """Per-robot constants of the kernel, per chain i (see :mod:`control.kinematics`,
+    :mod:`control.rates` and :mod:`control.dynamics` for their meaning)."""
+
+    chain: Array  # (6, 17) scalars per chain, columns as in _C_* below
+    arm: Array  # (6, 3) platform joints a_i, platform frame
+    axes: Array  # (6, 3, 3) joint frame F_i = [u1, u2, u3] (spherical axes at home)
+    socket: Array  # (6, 3) R_homeᵀ d0 / l², d0 the home rod
+    u1: Array  # (6, 3) first universal-joint axis (slider-fixed)
+    rod_inertia: Array  # (6, 3, 3) rod frame
+    platform: Array  # (17,) mass, com (3), inertia (9), max_condition, scale, cos of the
+    # universal-joint limit, cos of the cone limit
+
+
+# Columns of _Constants.chain.
+_C_RAIL_Y, _C_RAIL_Z, _C_L2, _C_FLOOR, _C_SIGN, _C_HOME, _C_LO, _C_HI = range(8)
+_C_SHORT, _C_A0, _C_C0, _C_INV_L, _C_MF, _C_MFF, _C_MF1F, _C_LOADG = range(8, 16)
+_C_LOADQ = 16
+
+
+@lru_cache(maxsize=16)
+def _constants(robot: Robot) -> tuple[Array, ...]:
+    F = robot.spherical_axes
+    rod = robot.joint_centres_home[:, 1] - robot.joint_centres_home[:, 0]
+    l = robot.rod_length
+    l2 = l**2
+    f, m, m_s = robot.rod_com_fraction, robot.rod_mass, robot.slider_mass
+    chain = np.column_stack([
+        robot.rail_y, robot.rail_z, l2, (1e-9 * l) ** 2, robot.assembly, robot.home_sliders,
+        robot.stroke[:, 0], robot.stroke[:, 1],
+        (robot.limits.joints.min_rod_rail_cosine * l) ** 2,
+        np.sum(rod * F[:, 0], axis=1) / l2, np.sum(rod * F[:, 2], axis=1) / l2, 1.0 / l,
+        m * f, m * f * f, m * f * (1.0 - f), m_s + m * (1.0 - f), m_s + m * (1.0 - f) ** 2,
+    ]).astype(float)  # fmt: skip
+    socket = (rod / l2[:, None]) @ robot.g_st0[:3, :3]  # rows R_homeᵀ d0 / l²
+    lim = robot.limits.joints
+    platform = np.concatenate([
+        [robot.platform_mass], robot.platform_com, robot.platform_inertia.ravel(),
+        [lim.max_condition, robot.characteristic_length, np.cos(lim.universal),
+         np.cos(lim.spherical_cone)],
+    ]).astype(float)  # fmt: skip
+    return (
+        np.ascontiguousarray(chain),
+        np.ascontiguousarray(robot.platform_joints, dtype=float),
+        np.ascontiguousarray(F, dtype=float),
+        np.ascontiguousarray(socket, dtype=float),
+        np.ascontiguousarray(robot.universal_axes[:, 0], dtype=float),
+        np.ascontiguousarray(robot.rod_inertia, dtype=float),
+        platform,
+    )
+
+
+def _kernel(
+    chain: Array, arm: Array, axes: Array, socket: Array, u1: Array, rod_inertia: Array,
+    platform: Array, gravity: Array, P: Array, R: Array, tw: Array, ac: Array, jk: Array,
+    sliders: Array, jac: Array, status: Array, rod_x: Array, qd_o: Array,
+    qdd_o: Array, qddd_o: Array, tau_o: Array, screen: Array,
+) -> None:  # fmt: skip
+    """The samples' IK, Jacobian, rates, jerk and forces (module docstring), per sample.
+
+    ``screen`` (N,) gets 1 where the Frobenius bound proves the conditioning, 0 where
+    only the SVD can tell, −1 where the elimination met a zero pivot.
+    """
+    n = P.shape[0]
+    m_p = platform[0]
+    cx, cy, cz = platform[1], platform[2], platform[3]
+    Ip = platform[4:13]
+    max_cond, scale, cos_univ, cos_cone = platform[13], platform[14], platform[15], platform[16]
+    gx, gy, gz = gravity[0], gravity[1], gravity[2]
+    A = np.empty((6, 7))
+    Js = np.empty((6, 6))
+    Inv = np.empty((6, 6))
+    load = np.empty(6)
+    Wr = np.empty(6)
+    for k in range(n):
+        px, py, pz = P[k, 0], P[k, 1], P[k, 2]
+        r00, r01, r02 = R[k, 0, 0], R[k, 0, 1], R[k, 0, 2]
+        r10, r11, r12 = R[k, 1, 0], R[k, 1, 1], R[k, 1, 2]
+        r20, r21, r22 = R[k, 2, 0], R[k, 2, 1], R[k, 2, 2]
+        vx, vy, vz, wx, wy, wz = tw[k, 0], tw[k, 1], tw[k, 2], tw[k, 3], tw[k, 4], tw[k, 5]
+        ax_, ay_, az_ = ac[k, 0], ac[k, 1], ac[k, 2]
+        ex, ey, ez = ac[k, 3], ac[k, 4], ac[k, 5]
+        jx, jy_, jz_ = jk[k, 0], jk[k, 1], jk[k, 2]
+        hx, hy, hz = jk[k, 3], jk[k, 4], jk[k, 5]
+        Wr[:] = 0.0
+        for i in range(6):
+            c = chain[i]
+            # Arm r = R a_i and the rod quadratic (step 1).
+            a0, a1, a2 = arm[i, 0], arm[i, 1], arm[i, 2]
+            rx = r00 * a0 + r01 * a1 + r02 * a2
+            ry = r10 * a0 + r11 * a1 + r12 * a2
+            rz = r20 * a0 + r21 * a1 + r22 * a2
+            dy = ry + (py - c[_C_RAIL_Y])
+            dz = rz + (pz - c[_C_RAIL_Z])
+            disc = c[_C_L2] - dy * dy - dz * dz
+            nx = np.sqrt(max(disc, c[_C_FLOOR])) * c[_C_SIGN]
+            q = rx + (px - nx)
+            jy = dy / nx
+            jz = dz / nx
+            jac[k, i, 0] = 1.0
+            jac[k, i, 1] = jy
+            jac[k, i, 2] = jz
+            jac[k, i, 3] = ry * jz - rz * jy
+            jac[k, i, 4] = rz - rx * jz
+            jac[k, i, 5] = rx * jy - ry
+            sliders[k, i] = q
+            rod_x[k, i] = nx
+            # Steps 2–4 in the joint frame F_i.
+            F = axes[i]
+            n1 = F[0, 0] * nx + F[0, 1] * dy + F[0, 2] * dz
+            n2 = F[1, 0] * nx + F[1, 1] * dy + F[1, 2] * dz
+            n3 = F[2, 0] * nx + F[2, 1] * dy + F[2, 2] * dz
+            hom_a0, hom_c0 = c[_C_A0], c[_C_C0]
+            gamma = np.copysign(np.sqrt(max(c[_C_L2] - n1 * n1, 0.0)), hom_c0)
+            c3 = hom_a0 * n1 + hom_c0 * gamma
+            s3 = hom_c0 * n1 - hom_a0 * gamma
+            if gamma == 0.0:
+                c2 = 1.0
+                s2 = -n2
+            else:
+                c2 = n3 / gamma
+                s2 = -n2 / gamma
+            # Spherical cone: n · R R_homeᵀ d0 / l² (the home rod carried by the platform).
+            h0, h1, h2 = socket[i, 0], socket[i, 1], socket[i, 2]
+            cone = nx * (r00 * h0 + r01 * h1 + r02 * h2)
+            cone += dy * (r10 * h0 + r11 * h1 + r12 * h2)
+            cone += dz * (r20 * h0 + r21 * h1 + r22 * h2)
+            st = 0
+            if disc <= 0.0:
+                st |= 1
+            if q < c[_C_LO] or q > c[_C_HI]:
+                st |= 2
+            # |θ| > limit ⟺ cos θ < cos(limit) (θ = atan2(s, c) ∈ [−π, π]).
+            if c2 < cos_univ * np.sqrt(c2 * c2 + s2 * s2) or c3 < cos_univ * np.sqrt(
+                c3 * c3 + s3 * s3
+            ):
+                st |= 4
+            if cone < cos_cone:
+                st |= 8
+            if disc < c[_C_SHORT]:
+                st |= 16
+            status[k, i] = st
+
+            # Rates: v_A = v + ω × r, a_A = v̇ + ω̇ × r + ω × (ω × r).
+            wrx = wy * rz - wz * ry
+            wry = wz * rx - wx * rz
+            wrz = wx * ry - wy * rx
+            vAx, vAy, vAz = vx + wrx, vy + wry, vz + wrz
+            aAx = ax_ + (ey * rz - ez * ry) + (wy * wrz - wz * wry)
+            aAy = ay_ + (ez * rx - ex * rz) + (wz * wrx - wx * wrz)
+            aAz = az_ + (ex * ry - ey * rx) + (wx * wry - wy * wrx)
+            qd = vAx + jy * vAy + jz * vAz
+            ndx, ndy, ndz = vAx - qd, vAy, vAz
+            qdd = (ndx * ndx + ndy * ndy + ndz * ndz) / nx + (aAx + jy * aAy + jz * aAz)
+            nddx, nddy, nddz = aAx - qdd, aAy, aAz
+            # Jerk of the joint centre and of the slider.
+            edx = ey * rz - ez * ry  # ω̇ × r
+            edy = ez * rx - ex * rz
+            edz = ex * ry - ey * rx
+            t1x = ey * wrz - ez * wry  # ω̇ × (ω × r)
+            t1y = ez * wrx - ex * wrz
+            t1z = ex * wry - ey * wrx
+            t2x = wy * edz - wz * edy  # ω × (ω̇ × r)
+            t2y = wz * edx - wx * edz
+            t2z = wx * edy - wy * edx
+            wwx = wy * wrz - wz * wry  # ω × (ω × r)
+            wwy = wz * wrx - wx * wrz
+            wwz = wx * wry - wy * wrx
+            t3x = wy * wwz - wz * wwy  # ω × (ω × (ω × r))
+            t3y = wz * wwx - wx * wwz
+            t3z = wx * wwy - wy * wwx
+            jAx = jx + (hy * rz - hz * ry) + 2.0 * t1x + t2x + t3x
+            jAy = jy_ + (hz * rx - hx * rz) + 2.0 * t1y + t2y + t3y
+            jAz = jz_ + (hx * ry - hy * rx) + 2.0 * t1z + t2z + t3z
+            num = ndx * aAx + ndy * aAy + ndz * aAz
+            num += nx * (jAx + jy * jAy + jz * jAz)
+            num += 2.0 * (ndx * nddx + ndy * nddy + ndz * nddz) - ndx * qdd
+            qd_o[k, i] = qd
+            qdd_o[k, i] = qdd
+            qddd_o[k, i] = num / nx
+
+            # The rod frame e = [u2', d × u2', d] and the rod's ω, α in it.
+            inv_l = c[_C_INV_L]
+            dx = nx * inv_l
+            ddy, ddz = dx * jy, dx * jz
+            ux, uy, uz = u1[i, 0], u1[i, 1], u1[i, 2]
+            px_ = uy * ddz - uz * ddy
+            py_ = uz * dx - ux * ddz
+            pz_ = ux * ddy - uy * dx
+            sin = np.sqrt(px_ * px_ + py_ * py_ + pz_ * pz_)
+            inv_s = 1.0 / sin
+            cos = ux * dx + uy * ddy + uz * ddz
+            e1x, e1y, e1z = px_ * inv_s, py_ * inv_s, pz_ * inv_s
+            e2x = (ux - cos * dx) * inv_s
+            e2y = (uy - cos * ddy) * inv_s
+            e2z = (uz - cos * ddz) * inv_s
+            cot = cos * inv_s
+            x1 = (e1x * ndx + e1y * ndy + e1z * ndz) * inv_l
+            x2 = (e2x * ndx + e2y * ndy + e2z * ndz) * inv_l
+            y1 = (e1x * nddx + e1y * nddy + e1z * nddz) * inv_l
+            y2 = (e2x * nddx + e2y * nddy + e2z * nddz) * inv_l
+            o1, o2 = -x2, x1
+            o3 = cot * o2
+            al1 = o3 * o2 - y2
+            al2 = y1 - o3 * o1
+            al3 = cot * al2 - (o2 * inv_s) * (o1 * inv_s)
+            # Rod moment N = I α + ω × I ω (rod frame), then Pᵀ M and the end force G_A.
+            I = rod_inertia[i]
+            Io1 = I[0, 0] * o1 + I[0, 1] * o2 + I[0, 2] * o3
+            Io2 = I[1, 0] * o1 + I[1, 1] * o2 + I[1, 2] * o3
+            Io3 = I[2, 0] * o1 + I[2, 1] * o2 + I[2, 2] * o3
+            N1 = I[0, 0] * al1 + I[0, 1] * al2 + I[0, 2] * al3 + (o2 * Io3 - o3 * Io2)
+            N2 = I[1, 0] * al1 + I[1, 1] * al2 + I[1, 2] * al3 + (o3 * Io1 - o1 * Io3)
+            N3 = I[2, 0] * al1 + I[2, 1] * al2 + I[2, 2] * al3 + (o1 * Io2 - o2 * Io1)
+            m1 = N1 * inv_l
+            m2 = -(N2 + N3 * cot) * inv_l
+            PMx = m1 * e2x + m2 * e1x
+            PMy = m1 * e2y + m2 * e1y
+            PMz = m1 * e2z + m2 * e1z
+            mff, mf1f, mf = c[_C_MFF], c[_C_MF1F], c[_C_MF]
+            Gx = PMx - mff * aAx - mf1f * qdd + mf * gx
+            Gy = PMy - mff * aAy + mf * gy
+            Gz = PMz - mff * aAz + mf * gz
+            Wr[0] += Gx
+            Wr[1] += Gy
+            Wr[2] += Gz
+            Wr[3] += ry * Gz - rz * Gy
+            Wr[4] += rz * Gx - rx * Gz
+            Wr[5] += rx * Gy - ry * Gx
+            load[i] = c[_C_LOADG] * gx - (c[_C_LOADQ] * qdd + mf1f * aAx + PMx)
+
+        # The platform's wrench about its origin.
+        rcx = r00 * cx + r01 * cy + r02 * cz
+        rcy = r10 * cx + r11 * cy + r12 * cz
+        rcz = r20 * cx + r21 * cy + r22 * cz
+        wcx = wy * rcz - wz * rcy
+        wcy = wz * rcx - wx * rcz
+        wcz = wx * rcy - wy * rcx
+        acx = ax_ + (ey * rcz - ez * rcy) + (wy * wcz - wz * wcy)
+        acy = ay_ + (ez * rcx - ex * rcz) + (wz * wcx - wx * wcz)
+        acz = az_ + (ex * rcy - ey * rcx) + (wx * wcy - wy * wcx)
+        Fx, Fy, Fz = m_p * (gx - acx), m_p * (gy - acy), m_p * (gz - acz)
+        wbx = r00 * wx + r10 * wy + r20 * wz
+        wby = r01 * wx + r11 * wy + r21 * wz
+        wbz = r02 * wx + r12 * wy + r22 * wz
+        dbx = r00 * ex + r10 * ey + r20 * ez
+        dby = r01 * ex + r11 * ey + r21 * ez
+        dbz = r02 * ex + r12 * ey + r22 * ez
+        Iw0 = Ip[0] * wbx + Ip[1] * wby + Ip[2] * wbz
+        Iw1 = Ip[3] * wbx + Ip[4] * wby + Ip[5] * wbz
+        Iw2 = Ip[6] * wbx + Ip[7] * wby + Ip[8] * wbz
+        T0 = Ip[0] * dbx + Ip[1] * dby + Ip[2] * dbz + (wby * Iw2 - wbz * Iw1)
+        T1 = Ip[3] * dbx + Ip[4] * dby + Ip[5] * dbz + (wbz * Iw0 - wbx * Iw2)
+        T2 = Ip[6] * dbx + Ip[7] * dby + Ip[8] * dbz + (wbx * Iw1 - wby * Iw0)
+        Wp3 = rcy * Fz - rcz * Fy - (r00 * T0 + r01 * T1 + r02 * T2)
+        Wp4 = rcz * Fx - rcx * Fz - (r10 * T0 + r11 * T1 + r12 * T2)
+        Wp5 = rcx * Fy - rcy * Fx - (r20 * T0 + r21 * T1 + r22 * T2)
+        # Jᵀ τ = −(W_p + W_r), partial pivoting; then τ − L.
+        for row in range(6):
+            for col in range(6):
+                A[row, col] = jac[k, col, row]
+        A[0, 6] = -(Fx + Wr[0])
+        A[1, 6] = -(Fy + Wr[1])
+        A[2, 6] = -(Fz + Wr[2])
+        A[3, 6] = -(Wp3 + Wr[3])
+        A[4, 6] = -(Wp4 + Wr[4])
+        A[5, 6] = -(Wp5 + Wr[5])
+        for col in range(6):
+            piv = col
+            big = abs(A[col, col])
+            for row in range(col + 1, 6):
+                if abs(A[row, col]) > big:
+                    big = abs(A[row, col])
+                    piv = row
+            if piv != col:
+                for j in range(col, 7):
+                    A[col, j], A[piv, j] = A[piv, j], A[col, j]
+            for row in range(col + 1, 6):
+                f = A[row, col] / A[col, col]
+                for j in range(col + 1, 7):
+                    A[row, j] -= f * A[col, j]
+        for row in range(5, -1, -1):
+            s = A[row, 6]
+            for j in range(row + 1, 6):
+                s -= A[row, j] * tau_o[k, j]
+            tau_o[k, row] = s / A[row, row]
+        for i in range(6):
+            tau_o[k, i] -= load[i]
+
+        # Conditioning screen: ‖J_s‖_F ‖J_s⁻¹‖_F ≤ max_condition (Gauss–Jordan inverse).
+        fro = 0.0
+        for row in range(6):
+            for col in range(6):
+                v = jac[k, row, col] / scale if col >= 3 else jac[k, row, col]
+                Js[row, col] = v
+                fro += v * v
+                Inv[row, col] = 1.0 if row == col else 0.0
+        singular = False
+        for col in range(6):
+            piv = col
+            big = abs(Js[col, col])
+            for row in range(col + 1, 6):
+                if abs(Js[row, col]) > big:
+                    big = abs(Js[row, col])
+                    piv = row
+            if big == 0.0:
+                singular = True
+                break
+            if piv != col:
+                for j in range(6):
+                    Js[col, j], Js[piv, j] = Js[piv, j], Js[col, j]
+                    Inv[col, j], Inv[piv, j] = Inv[piv, j], Inv[col, j]
+            d = 1.0 / Js[col, col]
+            for j in range(6):
+                Js[col, j] *= d
+                Inv[col, j] *= d
+            for row in range(6):
+                if row != col:
+                    f = Js[row, col]
+                    if f != 0.0:
+                        for j in range(6):
+                            Js[row, j] -= f * Js[col, j]
+                            Inv[row, j] -= f * Inv[col, j]
+        if singular:
+            screen[k] = -1
+        else:
+            fi = 0.0
+            for row in range(6):
+                for col in range(6):
+                    fi += Inv[row, col] * Inv[row, col]
+            screen[k] = 1 if np.sqrt(fro * fi) <= max_cond else 0
+
+
+_compiled = _njit(_kernel) if _njit is not None else None
+
+
+@dataclass(frozen=True, eq=False)
+class Mapped:
+    """What :func:`map_samples` gives: the IK of every sample and its slider commands."""
+
+    ik: IKResult
+    qd: Array  # (N, 6) [m/s]
+    qdd: Array  # (N, 6) [m/s²]
+    qddd: Array  # (N, 6) [m/s³]
+    tau: Array  # (N, 6) [N], complete model, no friction
+
+
+def map_samples(
+    robot: Robot,
+    position: Array,
+    rotation: Array,
+    twist: Array,
+    accel: Array,
+    jerk: Array,
+    *,
+    gravity: bool = True,
+    kernel: Any = None,
+) -> Mapped:
+    """IK, Jacobian, conditioning, q̇, q̈, q⃛ and the complete model's τ of N samples in
+    one compiled pass (module docstring). Arrays (N, 3), (N, 3, 3), (N, 6) × 3, base frame.
+
+    ``kernel`` selects the implementation (default the compiled one); passing
+    :func:`_kernel` itself runs the same loop interpreted, for tests on a few samples.
+    """
+    fn = kernel if kernel is not None else _compiled
+    if fn is None:
+        raise RuntimeError("the compiled kernel is not available (numba missing or disabled)")
+    p = np.ascontiguousarray(position, dtype=float).reshape(-1, 3)
+    n = len(p)
+    R = np.ascontiguousarray(rotation, dtype=float).reshape(n, 3, 3)
+    tw, ac, jk = (np.ascontiguousarray(x, dtype=float).reshape(n, 6) for x in (twist, accel, jerk))
+    g = np.asarray(robot.gravity, dtype=float) if gravity else np.zeros(3)
+    out = [np.empty((n, 6)), np.empty((n, 6, 6))]
+    status = np.empty((n, 6), dtype=np.uint8)
+    rod_x, qd, qdd, qddd, tau = (np.empty((n, 6)) for _ in range(5))
+    screen = np.empty(n, dtype=np.int8)
+    fn(*_constants(robot), g, p, R, tw, ac, jk, *out, status, rod_x, qd, qdd, qddd, tau, screen)
+    sliders, jac = out
+    ok = screen == 1
+    unsure = np.flatnonzero(screen != 1)
+    if unsure.size:
+        Js = jac[unsure].copy()
+        Js[..., 3:] /= robot.characteristic_length
+        s = np.linalg.svd(Js, compute_uv=False)
+        ok[unsure] = s[:, 0] <= robot.limits.joints.max_condition * s[:, -1]
+    ik = IKResult(
+        sliders=sliders,
+        _joints=None,  # solved on first use
+        status=status,
+        jacobian=jac,
+        scale=robot.characteristic_length,
+        max_condition=robot.limits.joints.max_condition,
+        position=p,
+        rotation=R,
+        _rod_x=rod_x,
+        _robot=robot,
+        _conditioned=ok,
+    )
+    return Mapped(ik, qd, qdd, qddd, tau)

@@ -1,0 +1,94 @@
+"""The compiled sample kernel (planner.fused) against the numpy kernels of control/: the
+same IK, Jacobian, status, conditioning, rates, jerks and forces on random motions, in and
+out of the workspace; and build_trajectory gives the same trajectory either way."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from control import load_robot
+from control.dynamics import complete_inverse_dynamics
+from control.kinematics import inverse_kinematics
+from control.pose import matrix_from_rpy
+from control.rates import chain_rates
+from planner import fused, trajectory
+from planner.limits import slider_jerk
+from planner.trajectory import build_trajectory
+
+ROBOT = load_robot()
+HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
+
+pytestmark = pytest.mark.skipif(not fused.available(), reason="numba missing or disabled")
+
+
+def _motion(n: int, seed: int, spread: float) -> tuple[np.ndarray, ...]:
+    """n random poses around home (``spread`` × ±30 mm / ±5°) with random rates."""
+    rng = np.random.default_rng(seed)
+    x = HOME + spread * np.column_stack(
+        [rng.uniform(-0.03, 0.03, (n, 3)), rng.uniform(-0.087, 0.087, (n, 3))]
+    )
+    tw, ac, jk = (rng.normal(0.0, s, (n, 6)) for s in (0.3, 2.0, 20.0))
+    return x[:, :3], matrix_from_rpy(x[:, 3:]), tw, ac, jk
+
+
+def _close(a: np.ndarray, b: np.ndarray, rel: float = 1e-9) -> None:
+    np.testing.assert_allclose(a, b, rtol=0, atol=rel * max(1.0, float(np.abs(b).max())))
+
+
+@pytest.mark.parametrize("gravity", [True, False])
+@pytest.mark.parametrize(("seed", "spread"), [(1, 1.0), (2, 3.0), (3, 8.0)])
+def test_kernel_matches_numpy(seed: int, spread: float, gravity: bool) -> None:
+    P, R, tw, ac, jk = _motion(3000, seed, spread)
+    m = fused.map_samples(ROBOT, P, R, tw, ac, jk, gravity=gravity)
+    ik = inverse_kinematics(ROBOT, P, R)
+    rates = chain_rates(ROBOT, ik, tw, ac)
+    np.testing.assert_array_equal(m.ik.status, ik.status)
+    np.testing.assert_array_equal(m.ik.conditioned, ik.conditioned)
+    ok = ik.reachable  # forces and rates mean something where the pose is reachable
+    assert ok.any()
+    _close(m.ik.sliders, ik.sliders)
+    _close(m.ik.jacobian, ik.jacobian)
+    _close(m.ik._rod_x, ik._rod_x)
+    _close(m.qd[ok], rates.qd[ok])
+    _close(m.qdd[ok], rates.qdd[ok])
+    _close(m.qddd[ok], slider_jerk(ik, rates, tw, ac, jk)[ok])
+    tau = complete_inverse_dynamics(ROBOT, ik, tw, ac, rates=rates, gravity=gravity)
+    _close(m.tau[ok], tau[ok])
+    # The joints, left out by the kernel, are solved on first use.
+    _close(m.ik.joints, ik.joints)
+
+
+def test_out_of_reach_is_flagged_like_numpy() -> None:
+    P, R, tw, ac, jk = _motion(3000, 4, 12.0)
+    m = fused.map_samples(ROBOT, P, R, tw, ac, jk)
+    ik = inverse_kinematics(ROBOT, P, R)
+    assert (~ik.reachable).sum() > 100  # the test covers every kind of flag
+    for flag in (1, 2, 4, 8, 16):
+        assert (ik.status & flag).any(), flag
+    np.testing.assert_array_equal(m.ik.status, ik.status)
+    np.testing.assert_array_equal(m.ik.reachable, ik.reachable)
+    assert np.isfinite(m.ik.sliders).all() and np.isfinite(m.ik.jacobian).all()
+
+
+def test_build_trajectory_same_with_and_without_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
+    P, R, tw, ac, jk = _motion(500, 5, 1.0)
+    t = np.arange(500) * 1e-3
+    fast = build_trajectory(ROBOT, "ptp", t, P, R, tw, ac, jk)
+    monkeypatch.setattr(trajectory.fused, "available", lambda: False)
+    slow = build_trajectory(ROBOT, "ptp", t, P, R, tw, ac, jk)
+    for name in ("q", "qd", "qdd", "qddd", "tau_ff"):
+        _close(getattr(fast, name), getattr(slow, name))
+    assert fast.limits.worst_sample == slow.limits.worst_sample
+    for k, v in slow.limits.ratios.items():
+        assert fast.limits.ratios[k] == pytest.approx(v, rel=1e-12, abs=1e-15)
+
+
+def test_interpreted_kernel_is_the_compiled_one() -> None:
+    """The loop run as plain Python (a few samples) gives the compiled results."""
+    P, R, tw, ac, jk = _motion(4, 6, 2.0)
+    a = fused.map_samples(ROBOT, P, R, tw, ac, jk)
+    b = fused.map_samples(ROBOT, P, R, tw, ac, jk, kernel=fused._kernel)
+    for x, y in ((a.qd, b.qd), (a.qddd, b.qddd), (a.tau, b.tau), (a.ik.sliders, b.ik.sliders)):
+        _close(x, y, 1e-13)
+    np.testing.assert_array_equal(a.ik.status, b.ik.status)
