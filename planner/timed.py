@@ -105,10 +105,10 @@ def _as_poses(poses: Sequence[Pose] | ArrayLike) -> Array:
 def grid_indices(times: ArrayLike, dt: float, n_poses: int) -> Array:
     """Validated sample indices m_k of the given times, t_k = m_k · dt (as floats).
 
-    Raises :class:`InvalidRequestError` (``field`` "times" or "poses", ``index`` when one
-    entry is at fault) unless: 2 ≤ K ≤ ``MAX_POSES`` times, as many as poses, finite,
-    t0 = 0, each on the ``dt`` grid within ``GRID_TOLERANCE``, strictly increasing, the
-    last at most ``MAX_DURATION``.
+    Raises :class:`InvalidRequestError` (``field`` "times" or "poses" for the whole list,
+    "times[i]" with ``index`` i when one entry is at fault) unless: 2 ≤ K ≤ ``MAX_POSES``
+    times, as many as poses, finite, t0 = 0, each on the ``dt`` grid within
+    ``GRID_TOLERANCE``, strictly increasing, the last at most ``MAX_DURATION``.
     """
     if not (np.isfinite(dt) and dt > 0):
         raise InvalidRequestError(f"dt: expected a positive period, got {dt!r}", field="dt")
@@ -129,9 +129,9 @@ def grid_indices(times: ArrayLike, dt: float, n_poses: int) -> Array:
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         i = int(bad[0])
-        raise InvalidRequestError(f"times[{i}]: not finite", field="times", index=i)
+        raise InvalidRequestError(f"times[{i}]: not finite", field=f"times[{i}]", index=i)
     if abs(t[0]) > GRID_TOLERANCE:
-        raise InvalidRequestError(f"times[0]: expected 0, got {t[0]!r}", field="times", index=0)
+        raise InvalidRequestError(f"times[0]: expected 0, got {t[0]!r}", field="times[0]", index=0)
     m = np.round(t / dt)
     off = np.flatnonzero(np.abs(t - m * dt) > GRID_TOLERANCE)
     if off.size:
@@ -139,7 +139,7 @@ def grid_indices(times: ArrayLike, dt: float, n_poses: int) -> Array:
         raise InvalidRequestError(
             f"times[{i}]: {t[i]!r} s is not on the {dt:g} s control grid (each time must be a "
             f"multiple of {dt:g} s within {GRID_TOLERANCE:g} s)",
-            field="times",
+            field=f"times[{i}]",
             index=i,
         )
     back = np.flatnonzero(np.diff(m) <= 0)
@@ -148,13 +148,13 @@ def grid_indices(times: ArrayLike, dt: float, n_poses: int) -> Array:
         raise InvalidRequestError(
             f"times[{i}]: {t[i]!r} s does not come after times[{i - 1}] = {t[i - 1]!r} s; "
             "times must strictly increase",
-            field="times",
+            field=f"times[{i}]",
             index=i,
         )
     if m[-1] * dt > MAX_DURATION + GRID_TOLERANCE:
         raise InvalidRequestError(
             f"times: lasts {t[-1]:g} s, over the limit of {MAX_DURATION:g} s",
-            field="times",
+            field=f"times[{len(t) - 1}]",
             index=len(t) - 1,
         )
     return m
@@ -284,11 +284,11 @@ def plan_timed(
     Raises
     ------
     InvalidRequestError
-        Bad times or poses (:func:`grid_indices`; ``field`` "times"/"poses", ``index``),
-        or a first pose away from the start (``field`` "poses", ``index`` 0, with the
-        ``distance`` [m] and ``angle`` [rad]).
+        Bad times or poses (:func:`grid_indices`; ``field`` "times", "poses" or
+        "times[i]", "poses[i]" with ``index`` i), or a first pose away from the start
+        (``field`` "poses[0]", with the ``distance`` [m] and ``angle`` [rad]).
     UnreachableError, SingularError
-        A pose (``field`` "poses", ``index``, ``time``) or a sample between them (``time``,
+        A pose (``field`` "poses[i]", ``index``, ``time``) or a sample between them (``time``,
         ``sample``) the robot cannot take.
     LimitViolationError
         A limit broken on a sample: :func:`limit_violation` (``limit``, ``time``, …).
@@ -298,7 +298,7 @@ def plan_timed(
     m = grid_indices(times, dt, len(x6))
     if not np.all(np.isfinite(x6)):
         i = int(np.flatnonzero(~np.all(np.isfinite(x6), axis=1))[0])
-        raise InvalidRequestError(f"poses[{i}]: not finite", field="poses", index=i)
+        raise InvalidRequestError(f"poses[{i}]: not finite", field=f"poses[{i}]", index=i)
     p_wt, R_wt = x6[:, :3], matrix_from_rpy(x6[:, 3:])
 
     # The first pose is the commanded pose at the start (in the user's frames).
@@ -309,7 +309,7 @@ def plan_timed(
         raise InvalidRequestError(
             f"poses[0]: {dist:.3g} m and {ang:.3g} rad from the commanded pose at the start; "
             f"the first pose must be it within {SAME_POSE[0]:g} m and {SAME_POSE[1]:g} rad",
-            field="poses",
+            field="poses[0]",
             index=0,
             distance=dist,
             angle=ang,
@@ -328,7 +328,7 @@ def plan_timed(
         raise InvalidRequestError(
             f"poses[{i}]: turns {turn[i]:.3f} rad from the start orientation, over the "
             f"{MAX_TURN:.3f} rad a timed trajectory can interpolate",
-            field="poses",
+            field=f"poses[{i}]",
             index=i,
         )
     spline = interpolate(m, np.concatenate([p_bt, phi], axis=1), ts.twist, ts.accel, dt)
@@ -370,7 +370,7 @@ def _require_reachable_knots(
     err = SingularError if not ik.status[i].any() else UnreachableError
     raise err(
         f"poses[{i}] (t = {t_knots[i]:g} s) is not reachable: " + "; ".join(reasons),
-        field="poses",
+        field=f"poses[{i}]",
         index=i,
         time=float(t_knots[i]),
         reasons=reasons,

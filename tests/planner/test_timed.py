@@ -240,6 +240,7 @@ def test_an_unreachable_pose_is_named() -> None:
     poses, _ = timed_poses(Frames(), offs)
     with pytest.raises(UnreachableError, match=r"poses\[2\]") as e:
         plan_timed(ROBOT, START, [0.0, 0.5, 2.0], poses)
+    assert e.value.details["field"] == "poses[2]"
     assert e.value.details["index"] == 2 and e.value.details["time"] == 2.0
 
 
@@ -251,19 +252,19 @@ POSES2, _ = timed_poses(FRAMES, np.array([[0, 0, 0, 0, 0, 0], [0.01, 0, 0, 0, 0,
 @pytest.mark.parametrize(
     ("times", "poses", "field", "match"),
     [
-        ([0.1, 0.5], POSES2, "times", r"times\[0\]: expected 0"),
-        ([0.0, 0.0], POSES2, "times", r"times\[1\].*strictly increase"),
-        ([0.0, -0.5], POSES2, "times", r"times\[1\].*strictly increase"),
-        ([0.0, 0.5005], POSES2, "times", r"times\[1\].*control grid"),
-        ([0.0, float("nan")], POSES2, "times", r"times\[1\]: not finite"),
+        ([0.1, 0.5], POSES2, "times[0]", r"times\[0\]: expected 0"),
+        ([0.0, 0.0], POSES2, "times[1]", r"times\[1\].*strictly increase"),
+        ([0.0, -0.5], POSES2, "times[1]", r"times\[1\].*strictly increase"),
+        ([0.0, 0.5005], POSES2, "times[1]", r"times\[1\].*control grid"),
+        ([0.0, float("nan")], POSES2, "times[1]", r"times\[1\]: not finite"),
         ([0.0], POSES2[:1], "times", "2 to"),
         ([0.0, 0.5, 1.0], POSES2, "poses", "one pose per time"),
         ([[0.0, 0.5]], POSES2, "times", "2 to"),
-        ([0.0, 500.0], POSES2, "times", "over the limit"),
+        ([0.0, 500.0], POSES2, "times[1]", "over the limit"),
         ([0.0, 0.5], POSES2[:, :5], "poses", r"shape \(K, 6\)"),
-        ([0.0, 0.5], [POSES2[0], [0, 0, np.inf, 0, 0, 0]], "poses", r"poses\[1\]: not finite"),
-        ([0.0, 0.5], [POSES2[0] + [2e-6, 0, 0, 0, 0, 0], POSES2[1]], "poses", r"poses\[0\]"),
-        ([0.0, 0.5], [POSES2[0] + [0, 0, 0, 0, 0, 2e-6], POSES2[1]], "poses", r"poses\[0\]"),
+        ([0.0, 0.5], [POSES2[0], [0, 0, np.inf, 0, 0, 0]], "poses[1]", r"poses\[1\]: not finite"),
+        ([0.0, 0.5], [POSES2[0] + [2e-6, 0, 0, 0, 0, 0], POSES2[1]], "poses[0]", r"poses\[0\]"),
+        ([0.0, 0.5], [POSES2[0] + [0, 0, 0, 0, 0, 2e-6], POSES2[1]], "poses[0]", r"poses\[0\]"),
     ],
 )
 def test_bad_input_is_an_invalid_request_naming_the_field(
@@ -320,17 +321,17 @@ def test_the_interpolant_passes_the_knots_and_is_clamped(gaps: list[int], seed: 
     x = rng.uniform(-0.1, 0.1, (len(s), 6))
     v0, a0 = rng.uniform(-0.2, 0.2, 6), rng.uniform(-2.0, 2.0, 6)
     sp = interpolate(s, x, v0, a0, DT)
+    grid = np.concatenate([np.linspace(0, s[-1], 1000), s, (s[1:] + s[:-1]) / 2])
+    size = [np.abs(sp(grid, nu)).max() + 1e-30 for nu in range(6)]  # per derivative, in s
     np.testing.assert_allclose(sp(s), x, atol=1e-12, rtol=0)
-    np.testing.assert_allclose(sp(0.0, 1) / DT, v0, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sp(0.0, 2) / DT**2, a0, rtol=1e-9, atol=1e-9)
-    scale = np.abs(sp(np.linspace(0, s[-1], 200), 2)).max() + 1e-30
-    assert np.abs(sp(s[-1], 1)).max() <= 1e-12 * max(1.0, s[-1])
-    assert np.abs(sp(s[-1], 2)).max() <= 1e-9 * scale
+    np.testing.assert_allclose(sp(0.0, 1) / DT, v0, rtol=0, atol=1e-10 * size[1] / DT)
+    np.testing.assert_allclose(sp(0.0, 2) / DT**2, a0, rtol=0, atol=1e-10 * size[2] / DT**2)
+    assert np.abs(sp(s[-1], 1)).max() <= 1e-10 * size[1]
+    assert np.abs(sp(s[-1], 2)).max() <= 1e-10 * size[2]
     for nu in range(5):  # C⁴ across the inner knots
         left, right = sp(s[1:-1] - 1e-9, nu), sp(s[1:-1] + 1e-9, nu)
         jump = np.abs(left - right).max(initial=0.0)
-        size = np.abs(sp(np.linspace(0, s[-1], 50), nu)).max() + 1e-30
-        assert jump <= 1e-5 * size, (nu, jump, size)
+        assert jump <= 1e-8 * size[nu + 1] + 1e-12 * size[nu], (nu, jump)
 
 
 def test_grid_times_accumulated_in_floating_point_are_on_the_grid() -> None:
