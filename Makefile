@@ -1,19 +1,38 @@
 # Two commands on a fresh machine with Python 3 and make:
 #   make demo   install into .venv and run the main demo
 #   make test   install into .venv (with test extras), lint, type-check and run the suite
+# Installs take the tested versions from constraints.txt; `make lock` refreshes that file
+# (the newest versions pyproject.toml allows, from a fresh venv) and `make test` then
+# tells whether they still pass.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin
+LOCK_VENV ?= /tmp/prrs-lock-venv
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean lock
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+$(VENV)/.installed: pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $@
+
+# Rebuild constraints.txt: every package a fresh install of '.[dev]' brings, pinned for the
+# Python that made it (another Python installs unpinned: run `make lock` with it).
+lock:
+	rm -rf $(LOCK_VENV)
+	$(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LOCK_VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	py=$$($(LOCK_VENV)/bin/python -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
+	{ echo "# Tested versions: make installs with pip -c constraints.txt. Made by 'make lock'"; \
+	  echo "# (a fresh venv, Python $$py, $$(uname -m)); edit pyproject.toml, not this."; \
+	  $(LOCK_VENV)/bin/python -m pip freeze --exclude-editable \
+	    | sed "s/\$$/; python_version == \"$$py\"/"; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
+	rm -rf $(LOCK_VENV)
 
 demo: $(VENV)/.installed
 	$(BIN)/prrs demo
@@ -32,4 +51,4 @@ bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.bench_kinematics
 
 clean:
-	rm -rf $(VENV) *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) $(LOCK_VENV) *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis
