@@ -59,9 +59,10 @@ from control.robot import Robot
 from control.screws import log_so3
 from planner.limits import TOLERANCE
 
-# The ruckig solve, its sampling, the [p; φ] → motion map and the time scaling are private
-# to planner.ptp; see the module docstring of planner.ptp and the report of issue 13 for
-# the hook that would make this import unnecessary.
+# Private to planner.ptp (which this module may not change): the ruckig solve, its sampling,
+# the [p; φ] → motion map, the time scaling and the replan count. When planner.ptp's
+# replanning loop takes a map of its samples before build_trajectory (see _tool_move), this
+# import and the copy of that loop in _tool_move go away.
 from planner.ptp import (
     _MAX_REPLANS,
     MotionLimits,
