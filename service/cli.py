@@ -207,9 +207,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(_ik_table(res, 1e-3, np.pi / 180))
     print()
     out = Path(args.out)
-    results = run_demo(robot, out)
+    run = run_demo(robot, out, clock=args.clock)
+    results = run.results
     print()
     print(format_table(results))
+    print(f"\n{run.clock} clock: {run.sim_time:.2f} s of service time in {run.wall_time:.2f} s "
+          f"of wall time ({run.speed:.2f} simulated seconds per wall second)")  # fmt: skip
     rrd = out / "demo.rrd"
     if rrd.exists():
         print(f"\nrerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB); open it with "
@@ -287,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main demo: service, simulated robot, client, rerun")
     _add_robot(p)
     p.add_argument("--out", default="demo_out", metavar="DIR", help="recording and logs")
+    p.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim (default): the drives own time, exact on any machine; wall: real "
+                   "time")  # fmt: skip
     p.set_defaults(func=cmd_demo)
     return ap
 

@@ -4,6 +4,10 @@ Starts the motion service and the simulated drives (MuJoCo) as real processes, i
 peer mode on loopback, with the service writing a rerun recording; runs the paper's two
 cases and a 6-D waypoint path through the client; prints a table (motion, duration, peak
 slider force, max following error, final pose error) and shuts everything down.
+
+On the simulated clock (the default) the demo hands out time itself (:mod:`service.runner`):
+the same table on any machine, as fast as the machine goes. ``--clock wall`` shows the
+real-time stream instead.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from control.robot import Robot
 from control.screws import log_so3
 from service.launch import LocalStack
 from service.protocol import DEFAULT_ENDPOINT
+from service.runner import SimRun
 
 
 @dataclass(frozen=True)
@@ -87,8 +92,64 @@ def _measure(stack: LocalStack, reply: dict[str, Any], t_end: float) -> tuple[fl
     return peak, float(np.abs(np.asarray(errs)).max()) if errs else 0.0
 
 
-def run_demo(robot: Robot, out: Path, *, settle: float = 0.5) -> list[MotionResult]:
+@dataclass(frozen=True)
+class DemoRun:
+    results: list[MotionResult]
+    clock: str
+    sim_time: float  # [s] the motions took on the service clock, settling included
+    wall_time: float  # [s] they took in wall time
+
+    @property
+    def speed(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.sim_time / self.wall_time if self.wall_time > 0 else float("inf")
+
+
+def run_demo(robot: Robot, out: Path, *, clock: str = "sim", settle: float = 0.5) -> DemoRun:
     """Run the demo; the recording goes to ``out / "demo.rrd"``."""
+    if clock == "sim":
+        return _run_on_sim_clock(robot, out, settle)
+    began = time.monotonic()
+    results = _run_on_wall_clock(robot, out, settle)
+    wall = time.monotonic() - began
+    return DemoRun(results, "wall", wall, wall)
+
+
+def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
+    out.mkdir(parents=True, exist_ok=True)
+    rrd = out / "demo.rrd"
+    results = []
+    with SimRun(out / "logs", serve_args=("--rerun-save", str(rrd.resolve()))) as run:
+        print(f"service and simulated drives on the simulated clock, robot id "
+              f"{run.stack.robot_id}; recording to {rrd}")  # fmt: skip
+        began, t0 = time.monotonic(), run.t
+        for name, body, target in _script(robot):
+            reply = run.client.request("motion", body)
+            end = run.wait(reply["motion_id"], end=reply["starts_at"] + reply["duration"])
+            run.advance(settle)
+            p, R = run.true_pose()
+            ratio = reply.get("limit_ratios", {}).get("slider_force", 0.0)
+            results.append(
+                MotionResult(
+                    name=name,
+                    motion_id=reply["motion_id"],
+                    duration=reply["duration"],
+                    binding_limit=reply["binding_limit"],
+                    peak_force=float(ratio) * robot.limits.slider.force,
+                    max_following_error=float(end["detail"].get("max_following_error") or 0.0),
+                    final_position_error=float(np.linalg.norm(p - np.asarray(target.position))),
+                    final_angle_error=float(np.linalg.norm(log_so3(R @ target.rotation.T))),
+                    ended=end["event"],
+                )
+            )
+            print(f"  {name}: {end['event']} ({reply['duration']:.3f} s)", flush=True)
+            if end["event"] != "motion_finished":
+                break
+        sim, wall = run.t - t0, time.monotonic() - began
+    return DemoRun(results, "sim", sim, wall)
+
+
+def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> list[MotionResult]:
     out.mkdir(parents=True, exist_ok=True)
     endpoint = DEFAULT_ENDPOINT if _endpoint_free(DEFAULT_ENDPOINT) else None
     if endpoint is None:

@@ -53,7 +53,7 @@ class SimRun:
         tmp: Path,
         *,
         robot_file: str | None = None,
-        plant_args: Sequence[str] = (),
+        sim_args: Sequence[str] = (),
         serve_args: Sequence[str] = (),
         record: bool = False,
         wall_timeout: float = 120.0,
@@ -62,7 +62,7 @@ class SimRun:
         self.stack = LocalStack(
             tmp,
             serve_args=(*robot, *serve_args),
-            sim_args=(*robot, "--until", "0", *plant_args),
+            sim_args=(*robot, "--until", "0", *sim_args),
             clock="sim",
             record=record,
         )
@@ -71,6 +71,15 @@ class SimRun:
         self.t = 0.0
         self.events: list[dict[str, Any]] = []
         self._seq = -1
+
+    @property
+    def keys(self) -> dict[str, str]:
+        return self.stack.keys
+
+    @property
+    def session(self) -> Any:
+        """The runner's zenoh session (for queries of your own)."""
+        return self.stack.session
 
     def close(self) -> None:
         self.stack.close()
@@ -85,8 +94,8 @@ class SimRun:
 
     def drives(self, until: float | None = None) -> dict[str, Any]:
         """The drives' report (time, feedback hash, true pose); with ``until``, first set
-        the budget to it."""
-        body = {} if until is None else {"until": until}
+        the budget to it (``math.inf``: none)."""
+        body = {} if until is None else {"until": None if math.isinf(until) else until}
         payload = json.dumps(body).encode()
         for reply in self.stack.session.get(self.stack.keys["sim_run"], payload=payload,
                                             timeout=10.0):  # fmt: skip
@@ -96,6 +105,10 @@ class SimRun:
                     raise RunError(f"the drives refused the budget: {msg.get('error')}")
                 return msg
         raise RunError(f"no reply from the simulated drives; logs in {self.stack.tmp}")
+
+    def run_freely(self) -> None:
+        """Lift the budget: the drives run as far as the setpoints go (no longer exact)."""
+        self.drives(until=math.inf)
 
     def run_until(self, t: float) -> None:
         """Let simulated time run to ``t`` [s] and wait until the service has processed it.
@@ -107,7 +120,7 @@ class SimRun:
         deadline = time.monotonic() + self.wall_timeout
         while True:
             s = self.client.status()
-            if s["t"] >= t - 1e-9:
+            if s["t"] >= t - 1e-9 and self._recorded(t):
                 self.t = float(s["t"])
                 return
             if time.monotonic() > deadline:
@@ -116,6 +129,13 @@ class SimRun:
                     f"{self.wall_timeout:g} s of wall time; logs in {self.stack.tmp}"
                 )
             time.sleep(0.001)
+
+    def _recorded(self, t: float) -> bool:
+        """With ``record``: the stack's recorder has the feedback up to ``t`` too."""
+        if not self.stack.record:
+            return True
+        with self.stack._lock:
+            return bool(self.stack.feedback) and self.stack.feedback[-1]["t"] >= t - 1e-9
 
     def advance(self, dt: float) -> None:
         self.run_until(self.t + dt)
@@ -153,15 +173,33 @@ class SimRun:
 
     def wait_stopped(self, since_seq: int) -> dict[str, Any]:
         """Run time until a ``stopped`` event numbered after ``since_seq``."""
-        limit = self.t + END_PATIENCE
+        return self.wait_event("stopped", since_seq=since_seq)
+
+    def wait_event(
+        self,
+        name: str,
+        motion_id: str | None = None,
+        *,
+        since_seq: int = -1,
+        patience: float = END_PATIENCE,
+    ) -> dict[str, Any]:
+        """Run time (in steps of 10 ms) until an event ``name`` (of ``motion_id``, if
+        given) numbered after ``since_seq``; at most ``patience`` simulated seconds."""
+        limit = self.t + patience
         while True:
             self.new_events()
             for e in self.events:
-                if e["seq"] > since_seq and e["event"] == "stopped":
+                if (e["seq"] > since_seq and e["event"] == name
+                        and (motion_id is None or e["motion_id"] == motion_id)):  # fmt: skip
                     return e
             if self.t > limit:
-                raise RunError(f"the stop did not end by t = {self.t:.3f} s")
+                raise RunError(f"no {name} event by t = {self.t:.3f} s")
             self.advance(END_POLL)
+
+    @property
+    def last_seq(self) -> int:
+        """The number of the latest event seen (−1: none)."""
+        return self._seq
 
     def true_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The simulated platform's true pose now (position, rotation)."""

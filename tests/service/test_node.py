@@ -1,5 +1,7 @@
-"""The motion service end to end: real `prrs serve` and `prrs sim` processes over zenoh on
-loopback, the MuJoCo plant behind the simulated drives, no mocks."""
+"""The motion service end to end on the simulated clock: real `prrs serve` and `prrs sim`
+processes over zenoh on loopback, the MuJoCo plant behind the simulated drives, no mocks.
+The test hands out simulated time (:mod:`service.testing`), so "0.15 s into the move" is
+exactly that on any host. The few wall-clock checks are in ``test_wall_clock.py``."""
 
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from control import UnreachableError, load_robot
 from control.errors import InvalidRequestError
 from control.pose import Pose
 from control.screws import log_so3
-from tests.service.stack import Stack
+from service.testing import SimRobot, sim_robot
 
 ROBOT = load_robot()
 SL = ROBOT.limits.slider
@@ -23,17 +25,16 @@ DT = 1e-3
 
 
 @pytest.fixture(scope="module")
-def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    s = Stack(tmp_path_factory.mktemp("stack"))
-    yield s
-    s.close()
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimRobot]:
+    with sim_robot(tmp_path_factory.mktemp("stack")) as s:
+        yield s
 
 
 @pytest.fixture
-def fresh(tmp_path: Path) -> Iterator[Stack]:
-    s = Stack(tmp_path)
-    yield s
-    s.close()
+def fresh(tmp_path: Path) -> Iterator[SimRobot]:
+    with sim_robot(tmp_path, plant_args=("--sim-timeout", "1"),
+                   serve_args=("--sim-timeout", "1")) as s:  # fmt: skip
+        yield s
 
 
 def _check_stream(st: dict[str, np.ndarray]) -> None:
@@ -49,28 +50,31 @@ def _check_stream(st: dict[str, np.ndarray]) -> None:
     assert np.abs(np.diff(st["qdd"], axis=0)).max() <= SL.jerk * DT * slack + 1e-9
 
 
-def _at_target(stack: Stack, target: Pose, settle: float = 0.5) -> None:
+def _at_target(stack: SimRobot, target: Pose, settle: float = 0.5) -> None:
     """The plant's true pose within 0.1 mm and 0.01° of the target after settling."""
-    time.sleep(settle)
+    stack.advance(settle)
     p, R = stack.true_pose()
     assert np.abs(p - np.asarray(target.position)).max() < 1e-4
     assert np.degrees(np.linalg.norm(log_so3(R @ target.rotation.T))) < 0.01
 
 
-def test_point_to_point_move_reaches_the_target(stack: Stack) -> None:
+def test_point_to_point_move_reaches_the_target(stack: SimRobot) -> None:
     """A ptp move executes in the plant and ends within 0.1 mm / 0.01°; the stream is clean."""
     target = Pose((0.02, 0.08, -0.11), (0.03, -0.02, 0.05))
     reply = stack.client.move(target.position, target.rpy, tag="t1")
     assert reply["ok"] and reply["tag"] == "t1" and reply["duration"] > 0
-    end = stack.client.wait(reply["motion_id"], timeout=10)
+    end = stack.wait(reply["motion_id"])
     assert end["event"] == "motion_finished"
+    # Finished means on target at rest, as the feedback shows it (goal tolerance 50 µm).
+    assert end["detail"]["slider_error"] <= 50e-6 and end["detail"]["position_error"] < 1e-4
+    assert end["t"] >= reply["starts_at"] + reply["duration"]
     _at_target(stack, target)
     _check_stream(stack.stream())
     status = stack.client.status()
-    assert status["mode"] == "idle" and status["fault"] is None
+    assert status["mode"] == "idle" and status["fault"] is None and status["clock"] == "sim"
 
 
-def test_waypoint_path_reaches_the_last_waypoint(stack: Stack) -> None:
+def test_waypoint_path_reaches_the_last_waypoint(stack: SimRobot) -> None:
     """A 3-waypoint path executes and ends at its last waypoint within 0.1 mm / 0.01°."""
     home = np.array(ROBOT.home.position)
     here = stack.client.status()["pose"]
@@ -80,34 +84,40 @@ def test_waypoint_path_reaches_the_last_waypoint(stack: Stack) -> None:
         {"position": (home + [-0.01, -0.10, -0.02]).tolist(), "rpy": [0.02, 0.0, -0.04]},
     ]
     reply = stack.client.path(wps)
-    end = stack.client.wait(reply["motion_id"], timeout=20)
+    end = stack.wait(reply["motion_id"])
     assert end["event"] == "motion_finished"
     _at_target(stack, Pose.from_dict(wps[-1]))
     _check_stream(stack.stream())
 
 
-def test_replacement_mid_motion_is_continuous(stack: Stack) -> None:
+def test_replacement_mid_motion_is_continuous(stack: SimRobot) -> None:
     """A new move sent while one runs replaces it from a later sample: position, velocity and
     acceleration stay continuous, the old motion is reported replaced, the new one ends."""
     home = stack.client.move(ROBOT.home.position)
-    stack.client.wait(home["motion_id"], timeout=10)
+    stack.wait(home["motion_id"])
     first = stack.client.move([0.0, 0.12, -0.12])
-    time.sleep(0.15)
+    stack.run_until(first["starts_at"] + 0.15)
     second = stack.client.move([0.0, -0.05, -0.14], [0.0, 0.0, 0.04])
-    stack.wait_event("motion_replaced", first["motion_id"])
-    assert stack.client.wait(second["motion_id"], timeout=10)["event"] == "motion_finished"
+    replaced = stack.wait_event("motion_replaced", first["motion_id"])
+    assert replaced["detail"]["by"] == second["motion_id"]
+    assert second["starts_at"] < first["starts_at"] + first["duration"]  # really mid-motion
+    assert stack.wait(second["motion_id"])["event"] == "motion_finished"
     _check_stream(stack.stream())
     _at_target(stack, Pose((0.0, -0.05, -0.14), (0.0, 0.0, 0.04)))
 
 
-def test_stop_ends_at_rest_within_the_predicted_time(stack: Stack) -> None:
+def test_stop_ends_at_rest_within_the_predicted_time(stack: SimRobot) -> None:
     """A stop mid-motion brings the setpoints to rest by its reply's end time."""
     home = stack.client.move(ROBOT.home.position)
-    stack.client.wait(home["motion_id"], timeout=10)
+    stack.wait(home["motion_id"])
     move = stack.client.move([0.02, 0.14, -0.10])
-    time.sleep(0.2)
+    stack.run_until(move["starts_at"] + 0.2)
+    seq = stack.last_seq
     stop = stack.client.stop()
-    stack.wait_event("stopped")
+    # It takes effect right after the setpoints already sent (≤ the 20 ms lookahead).
+    assert stop["starts_at"] - (move["starts_at"] + 0.2) <= 0.021
+    stopped = stack.wait_event("stopped", since_seq=seq)
+    assert stopped["t"] >= stop["starts_at"] + stop["duration"] - 1e-9
     st = stack.stream()
     after = st["t"] >= stop["starts_at"] + stop["duration"] - 1e-9
     assert after.any()
@@ -130,17 +140,17 @@ BAD = [
 ]
 
 
-def test_bad_requests_get_their_code_and_change_nothing(stack: Stack) -> None:
+def test_bad_requests_get_their_code_and_change_nothing(stack: SimRobot) -> None:
     """Each bad request gets one error reply with its code, on motion and on check, and
     the stream holds still meanwhile."""
-    time.sleep(0.3)
-    t0 = time.monotonic()
+    stack.advance(0.3)
+    t0 = stack.t
     for body, code in BAD:
         for name in ("motion", "check"):
             with pytest.raises((InvalidRequestError, UnreachableError)) as err:
                 stack.client.request(name, body)
             assert err.value.code == code, (body[:60], err.value.message)
-    time.sleep(0.1)
+    stack.advance(0.1)
     st = stack.stream()
     window = st["t"] >= t0
     assert window.sum() > 50
@@ -149,14 +159,14 @@ def test_bad_requests_get_their_code_and_change_nothing(stack: Stack) -> None:
     assert stack.client.status()["mode"] == "idle"
 
 
-def test_a_wildcard_query_moves_nothing(stack: Stack) -> None:
+def test_a_wildcard_query_moves_nothing(stack: SimRobot) -> None:
     """A motion body sent to prrs/<id>/* reaches every queryable at once: motion, check
     and reset answer invalid_request (only on their exact key), stop and status (always
     safe) answer as usual, no motion starts and the stream holds still."""
-    time.sleep(0.3)
-    t0 = time.monotonic()
-    with stack._lock:
-        n_events = len(stack.events)
+    stack.advance(0.3)
+    t0 = stack.t
+    stack.new_events()
+    n_events = len(stack.events)
     target = np.add(ROBOT.home.position, [0.0, 0.05, 0.0]).tolist()
     body = json.dumps({"kind": "ptp", "target": {"position": target}}).encode()
     ns = stack.keys["status"].rsplit("/", 1)[0]
@@ -167,44 +177,37 @@ def test_a_wildcard_query_moves_nothing(stack: Stack) -> None:
     assert len(errors) == 3 and {e["code"] for e in errors} == {"invalid_request"}
     assert sum(1 for a in answers if a["ok"] and "mode" in a) == 1  # the status reply
     assert sum(1 for a in answers if a["ok"] and "duration" in a) == 1  # the stop's
-    time.sleep(0.3)
-    with stack._lock:
-        assert not [e for e in stack.events[n_events:] if e["event"] == "motion_started"]
+    stack.advance(0.3)
+    stack.new_events()
+    assert not [e for e in stack.events[n_events:] if e["event"] == "motion_started"]
     st = stack.stream()
     window = st["t"] >= t0
     assert np.abs(st["qd"][window]).max() == 0.0
 
 
-def test_losing_feedback_mid_motion_stops_with_a_fault(fresh: Stack) -> None:
-    """Killing the drives' node mid-motion: the service stops, reports a feedback_lost
-    fault, refuses motion until reset."""
-    fresh.client.move([0.0, 0.12, -0.12])
-    time.sleep(0.15)
-    fresh.kill("sim")
-    fault = fresh.wait_event("fault", timeout=5)
+def test_losing_feedback_mid_motion_stops_with_a_fault(fresh: SimRobot) -> None:
+    """Killing the drives' node mid-motion: time cannot go on, and after the sim timeout
+    (1 s of wall time here) the service latches feedback_lost and refuses motion."""
+    move = fresh.client.move([0.0, 0.12, -0.12])
+    fresh.run_until(move["starts_at"] + 0.15)
+    fresh.stack.kill("sim")
+    fault = fresh.stack.wait_event("fault", timeout=10)
     assert fault["detail"]["code"] == "feedback_lost"
-    fresh.wait_event("stopped", timeout=5)
     with pytest.raises(Exception) as err:
         fresh.client.move([0.0, 0.0, -0.12])
     assert getattr(err.value, "code", None) == "fault_active"
     assert fresh.client.status()["fault"]["code"] == "feedback_lost"
 
 
-def test_killing_the_service_mid_motion_makes_the_drives_brake(fresh: Stack) -> None:
-    """Without setpoints the simulated drives' watchdog brakes, and they come to rest."""
-    fresh.client.move([0.0, 0.14, -0.12])
-    time.sleep(0.2)
-    fresh.kill("serve")
-    # 150 ms of watchdog, plus whatever time the drives' own loop stood still (a frozen
-    # host does not count against the service): poll, bounded.
-    deadline = time.monotonic() + 3.0
-    while True:
+def test_killing_the_service_mid_motion_makes_the_drives_brake(fresh: SimRobot) -> None:
+    """Without setpoints or any sign of the service for the sim timeout (1 s of wall
+    time here), the drives brake where they stand and say so."""
+    move = fresh.client.move([0.0, 0.14, -0.12])
+    fresh.run_until(move["starts_at"] + 0.2)
+    fresh.run_freely()  # only the missing setpoints hold time back now
+    fresh.stack.kill("serve")
+    deadline = time.monotonic() + 10.0
+    while not fresh.drives()["braked"] and time.monotonic() < deadline:
         time.sleep(0.1)
-        with fresh._lock:
-            last = fresh.feedback[-50:]
-        if all(fb["braked"] for fb in last) or time.monotonic() > deadline:
-            break
-    assert all(fb["braked"] for fb in last)
-    time.sleep(0.5)
-    with fresh._lock:
-        assert np.abs(np.asarray(fresh.feedback[-1]["qd"])).max() < 1e-3
+    report = fresh.drives()
+    assert report["braked"] and "no sign of the service" in report["brake_reason"]
