@@ -1,10 +1,13 @@
 """Fuzzing every queryable of a running service (real processes, loopback) with random
-bytes, random JSON and near-valid requests: each case gets exactly one reply with a
-documented code, the stream keeps its rate, and no case starts a motion it did not ask
-for. 10,000 cases in all (four tests of 2,500)."""
+bytes, random JSON, near-valid requests and type-confused ones (a valid request with one
+value, at any depth, of another JSON type): each case gets exactly one reply with a
+documented code other than ``internal`` (a bug), the stream keeps its rate, and no case
+starts a motion it did not ask for. 10,000 cases in all. Most of the type confusion runs
+without a service, in tests/planner/test_request.py."""
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Iterator
 from typing import Any
@@ -21,7 +24,8 @@ ROBOT = load_robot()
 HOME = list(ROBOT.home.position)
 QUERYABLES = ("motion", "check", "stop", "reset", "status")
 FUZZ = settings(
-    max_examples=2500,
+    max_examples=2500,  # per test; fewer for random bytes and JSON, which the first
+    # checks (JSON, an object, a kind) answer
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
     derandomize=True,
@@ -57,6 +61,7 @@ def _ask(stack: LocalStack, name: str, payload: bytes) -> dict[str, Any]:
             LEDGER.accepted.append(msg["motion_id"])
     else:
         assert msg["error"]["code"] in ERROR_CODES, msg
+        assert msg["error"]["code"] != "internal", f"{name} {payload[:200]!r}: {msg}"
         assert isinstance(msg["error"]["message"], str) and msg["error"]["message"]
     LEDGER.cases += 1
     return msg
@@ -118,14 +123,87 @@ def near_valid(draw: st.DrawFn) -> bytes:
     return ("{" + ", ".join(fields) + "}").encode()
 
 
-@FUZZ
+finite = st.floats(allow_nan=False, allow_infinity=False)  # json.dumps writes Infinity
+finite_json = st.recursive(
+    st.none() | st.booleans() | st.integers() | finite | st.text(max_size=10),
+    lambda children: (
+        st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=8), children, max_size=3)
+    ),
+    max_leaves=8,
+)
+JSON_TYPES = {
+    "null": st.none(),
+    "boolean": st.booleans(),
+    "number": st.integers() | finite,
+    "string": st.text(max_size=10),
+    "array": st.lists(finite_json, max_size=3),
+    "object": st.dictionaries(st.text(max_size=8), finite_json, max_size=3),
+}
+
+
+def _json_type(v: Any) -> str:
+    types = ((type(None), "null"), (bool, "boolean"), (int | float, "number"), (str, "string"),
+             (list, "array"), (dict, "object"))  # fmt: skip
+    return next(name for t, name in types if isinstance(v, t))
+
+
+@st.composite
+def type_confused(draw: st.DrawFn) -> tuple[bytes, str]:
+    """A valid motion request with one place (at any depth) given a value of another JSON
+    type, and the field the reply must name."""
+
+    def pose() -> dict[str, Any]:
+        return {"position": [HOME[i] + draw(st.floats(-0.02, 0.02)) for i in range(3)],
+                "rpy": [draw(st.floats(-0.05, 0.05)) for _ in range(3)]}  # fmt: skip
+
+    body: dict[str, Any] = {"kind": draw(st.sampled_from(["ptp", "path"]))}
+    if body["kind"] == "ptp":
+        body["target"] = pose()
+    else:
+        body["waypoints"] = [pose() for _ in range(draw(st.integers(1, 3)))]
+    if draw(st.booleans()):
+        body["speed"] = draw(st.floats(0.1, 1.0))
+    if draw(st.booleans()):
+        body["tag"] = draw(st.text(max_size=20))
+    places: list[tuple[Any, ...]] = [()]
+    for k, v in body.items():
+        places.append((k,))
+        if k == "target":
+            places += [(k, f) for f in v] + [(k, f, i) for f in v for i in range(3)]
+        elif k == "waypoints":
+            for j, w in enumerate(v):
+                places += [(k, j)] + [(k, j, f) for f in w] + [(k, j, f, i) for f in w
+                                                               for i in range(3)]  # fmt: skip
+    path = draw(st.sampled_from(places))
+    old: Any = body
+    for key in path:
+        old = old[key]
+    new = draw(JSON_TYPES[draw(st.sampled_from([t for t in JSON_TYPES if t != _json_type(old)]))])
+    if path:
+        out = copy.deepcopy(body)
+        parent: Any = out
+        for key in path[:-1]:
+            parent = parent[key]
+        parent[path[-1]] = new
+    else:
+        out = new
+    if not path:
+        field = "body"
+    elif path[0] == "waypoints" and len(path) > 1:
+        field = f"waypoints[{path[1]}]" + (f".{path[2]}" if len(path) > 2 else "")
+    else:
+        field = ".".join(str(k) for k in path[:2])
+    return json.dumps(out).encode(), field
+
+
+@settings(FUZZ, max_examples=1500)
 @given(name=names, payload=st.binary(max_size=3000))
 def test_random_bytes(stack: LocalStack, name: str, payload: bytes) -> None:
     """Random bytes: exactly one reply with a documented code."""
     _ask(stack, name, payload)
 
 
-@FUZZ
+@settings(FUZZ, max_examples=1500)
 @given(name=names, value=json_values)
 def test_random_json(stack: LocalStack, name: str, value: Any) -> None:
     """Random JSON values: exactly one reply with a documented code."""
@@ -137,6 +215,17 @@ def test_random_json(stack: LocalStack, name: str, value: Any) -> None:
 def test_near_valid_requests(stack: LocalStack, name: str, payload: bytes) -> None:
     """One mutation from valid: exactly one reply; valid ones are accepted or planned."""
     _ask(stack, name, payload)
+
+
+@settings(FUZZ, max_examples=2000)
+@given(name=st.sampled_from(("motion", "check")), case=type_confused())
+def test_type_confused_requests(stack: LocalStack, name: str, case: tuple[bytes, str]) -> None:
+    """A valid request with one value of the wrong JSON type (a list or an object where a
+    string or number belongs, at any depth): invalid_request naming that field."""
+    payload, field = case
+    msg = _ask(stack, name, payload)
+    assert not msg["ok"] and msg["error"]["code"] == "invalid_request", msg
+    assert msg["error"]["details"].get("field") == field, (payload[:200], msg)
 
 
 @FUZZ
