@@ -29,6 +29,7 @@ only the first run on a machine compiles (a few seconds).
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from functools import lru_cache
@@ -458,3 +459,116 @@ def map_samples(
         _conditioned=ok,
     )
     return Mapped(ik, qd, qdd, qddd, tau)
+
+
+# ---- the platform's angular path derivatives ------------------------------------------
+
+# 1/(2k+2)!, 1/(2k+3)! with alternating signs, and the same times 2k: the Taylor series
+# of control.screws._left_jacobian_coefficients, term for term.
+_SERIES = np.array(
+    [
+        [
+            (-1.0) ** k / math.factorial(2 * k + 2),
+            (-1.0) ** k / math.factorial(2 * k + 3),
+            (-1.0) ** k * 2 * k / math.factorial(2 * k + 2),
+            (-1.0) ** k * 2 * k / math.factorial(2 * k + 3),
+        ]
+        for k in range(12)
+    ]
+)
+
+
+def _left_coefficients(theta: float, series: Array) -> tuple[float, float, float, float]:
+    """a = (1 − cos θ)/θ², b = (θ − sin θ)/θ³, (1/θ) da/dθ, (1/θ) db/dθ, as in
+    :func:`control.screws._left_jacobian_coefficients` (series below θ = 1)."""
+    if theta < 1.0:
+        t2 = theta * theta
+        a = b = da = db = 0.0
+        for k in range(11, -1, -1):
+            a = a * t2 + series[k, 0]
+            b = b * t2 + series[k, 1]
+            if k >= 1:
+                da = da * t2 + series[k, 2]
+                db = db * t2 + series[k, 3]
+        return a, b, da, db
+    c, s = np.cos(theta), np.sin(theta)
+    t2 = theta * theta
+    return (
+        (1 - c) / t2,
+        (theta - s) / (t2 * theta),
+        (theta * s - 2 * (1 - c)) / (t2 * t2),
+        (3 * s - theta * c - 2 * theta) / (t2 * t2 * theta),
+    )
+
+
+def _omega_rate(
+    p0: float, p1: float, p2: float, f0: float, f1: float, f2: float,
+    g0: float, g1: float, g2: float, series: Array,
+) -> tuple[float, float, float]:  # fmt: skip
+    """ω'' = J_l(φ) φ'' + J̇_l(φ, φ') φ' for φ = p, φ' = f, φ'' = g (Barfoot 2017,
+    eq. 7.77a, differentiated by the product rule on a(θ), b(θ))."""
+    theta = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    a, b, da, db = _left_coefficients(theta, series)
+    pp = p0 * f0 + p1 * f1 + p2 * f2
+    # J_l g = g + a φ × g + b φ × (φ × g)
+    x0, x1, x2 = p1 * g2 - p2 * g1, p2 * g0 - p0 * g2, p0 * g1 - p1 * g0
+    y0, y1, y2 = p1 * x2 - p2 * x1, p2 * x0 - p0 * x2, p0 * x1 - p1 * x0
+    # J̇_l f = da pp φ × f + a f × f (= 0) + db pp φ × (φ × f) + b (f × (φ × f) + φ × (f × f))
+    u0, u1, u2 = p1 * f2 - p2 * f1, p2 * f0 - p0 * f2, p0 * f1 - p1 * f0  # φ × f
+    v0, v1, v2 = p1 * u2 - p2 * u1, p2 * u0 - p0 * u2, p0 * u1 - p1 * u0  # φ × (φ × f)
+    z0, z1, z2 = f1 * u2 - f2 * u1, f2 * u0 - f0 * u2, f0 * u1 - f1 * u0  # f × (φ × f)
+    return (
+        g0 + a * x0 + b * y0 + da * pp * u0 + db * pp * v0 + b * z0,
+        g1 + a * x1 + b * y1 + da * pp * u1 + db * pp * v1 + b * z1,
+        g2 + a * x2 + b * y2 + da * pp * u2 + db * pp * v2 + b * z2,
+    )
+
+
+def _omega_kernel(
+    phi: Array, f1: Array, f2: Array, f3: Array, eps: float, series: Array,
+    w1: Array, w2: Array, w3: Array,
+) -> None:  # fmt: skip
+    """ω' = J_l φ', ω'' and ω''' (central difference of ω'' along the exact cubic of φ,
+    ±``eps``) for every sample, as :meth:`planner.path.GeometricPath.platform`."""
+    for k in range(phi.shape[0]):
+        p0, p1, p2 = phi[k, 0], phi[k, 1], phi[k, 2]
+        a0, a1, a2 = f1[k, 0], f1[k, 1], f1[k, 2]
+        b0, b1, b2 = f2[k, 0], f2[k, 1], f2[k, 2]
+        c0, c1, c2 = f3[k, 0], f3[k, 1], f3[k, 2]
+        theta = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        a, b, _, _ = _left_coefficients(theta, series)
+        x0, x1, x2 = p1 * a2 - p2 * a1, p2 * a0 - p0 * a2, p0 * a1 - p1 * a0
+        y0, y1, y2 = p1 * x2 - p2 * x1, p2 * x0 - p0 * x2, p0 * x1 - p1 * x0
+        w1[k, 0] = a0 + a * x0 + b * y0
+        w1[k, 1] = a1 + a * x1 + b * y1
+        w1[k, 2] = a2 + a * x2 + b * y2
+        w2[k, 0], w2[k, 1], w2[k, 2] = _omega_rate(p0, p1, p2, a0, a1, a2, b0, b1, b2, series)
+        h0, h1, h2 = _omega_rate(
+            p0 + eps * a0, p1 + eps * a1, p2 + eps * a2, a0 + eps * b0, a1 + eps * b1,
+            a2 + eps * b2, b0 + eps * c0, b1 + eps * c1, b2 + eps * c2, series,
+        )  # fmt: skip
+        l0, l1, l2 = _omega_rate(
+            p0 - eps * a0, p1 - eps * a1, p2 - eps * a2, a0 - eps * b0, a1 - eps * b1,
+            a2 - eps * b2, b0 - eps * c0, b1 - eps * c1, b2 - eps * c2, series,
+        )  # fmt: skip
+        w3[k, 0] = (h0 - l0) / (2 * eps)
+        w3[k, 1] = (h1 - l1) / (2 * eps)
+        w3[k, 2] = (h2 - l2) / (2 * eps)
+
+
+if _njit is not None:
+    _left_coefficients = _njit(_left_coefficients)
+    _omega_rate = _njit(_omega_rate)
+    _omega_compiled = _njit(_omega_kernel)
+
+
+def omega_terms(
+    phi: Array, f1: Array, f2: Array, f3: Array, eps: float
+) -> tuple[Array, Array, Array]:
+    """ω', ω'', ω''' (M, 3) of the rotation-vector path φ(s) with φ', φ'', φ''' (M, 3):
+    the compiled :meth:`planner.path.GeometricPath.platform` terms (same equations)."""
+    n = len(phi)
+    w1, w2, w3 = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    args = [np.ascontiguousarray(x, dtype=float) for x in (phi, f1, f2, f3)]
+    _omega_compiled(*args, float(eps), _SERIES, w1, w2, w3)
+    return w1, w2, w3

@@ -47,6 +47,7 @@ from control.pose import Pose
 from control.rates import chain_rates
 from control.robot import Robot
 from control.screws import exp_so3, log_so3, so3_left_jacobian, so3_left_jacobian_dot
+from planner import fused
 from planner.limits import slider_jerk
 from planner.retime import QPStats, SpeedProfile, jerk_limited, planning_factors, tighten
 from planner.toppra_profile import PathDerivatives, ToppraProfile, limit_bounds, toppra_profile
@@ -131,13 +132,16 @@ class GeometricPath:
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
         x0, x1, x2, x3 = (self.spline(s, nu) for nu in range(4))
         phi, f1, f2, f3 = x0[:, 3:], x1[:, 3:], x2[:, 3:], x3[:, 3:]
-        w1 = np.einsum("nij,nj->ni", so3_left_jacobian(phi), f1)
-        w2 = _omega_rate(phi, f1, f2)
-        # ω''' = d/ds ω'': the exact cubic of φ is followed ±ε along s.
-        w3 = (
-            _omega_rate(phi + _EPS * f1, f1 + _EPS * f2, f2 + _EPS * f3)
-            - _omega_rate(phi - _EPS * f1, f1 - _EPS * f2, f2 - _EPS * f3)
-        ) / (2 * _EPS)
+        if fused.available():  # the same equations, compiled
+            w1, w2, w3 = fused.omega_terms(phi, f1, f2, f3, _EPS)
+        else:
+            w1 = np.einsum("nij,nj->ni", so3_left_jacobian(phi), f1)
+            w2 = _omega_rate(phi, f1, f2)
+            # ω''' = d/ds ω'': the exact cubic of φ is followed ±ε along s.
+            w3 = (
+                _omega_rate(phi + _EPS * f1, f1 + _EPS * f2, f2 + _EPS * f3)
+                - _omega_rate(phi - _EPS * f1, f1 - _EPS * f2, f2 - _EPS * f3)
+            ) / (2 * _EPS)
         return PlatformTerms(
             s=s,
             position=x0[:, :3],
@@ -166,6 +170,14 @@ def slider_terms(
     and quadratic in ẋ, τ(ẋ = T ṡ, ẍ = T s̈ + A ṡ²) = τ₀(0, T) s̈ + τ₀(T, A) ṡ² + τ(0, 0),
     τ₀ without gravity.
     """
+    if model == "complete" and fused.available():  # the same, compiled: three passes
+        zero = np.zeros_like(plat.d1)
+        m = fused.map_samples(robot, plat.position, plat.rotation, plat.d1, plat.d2, plat.d3,
+                              gravity=False)  # fmt: skip
+        u = fused.map_samples(robot, plat.position, plat.rotation, zero, plat.d1, zero,
+                              gravity=False)  # fmt: skip
+        g = fused.map_samples(robot, plat.position, plat.rotation, zero, zero, zero)
+        return SliderTerms(m.qd, m.qdd, m.qddd, u.tau, m.tau, g.tau)
     ik = inverse_kinematics(robot, plat.position, plat.rotation) if ik is None else ik
     fn = MODELS[model]
     zero = np.zeros_like(plat.d1)
@@ -230,11 +242,19 @@ def build_path(robot: Robot, waypoints: Sequence[Pose]) -> GeometricPath:
             f"waypoints {k} and {k + 1} are the same pose; remove the duplicate", waypoint=k + 1
         )
     # The request is well formed; now the robot: the waypoints, then the path between.
-    require_reachable(inverse_kinematics(robot, P, R), what="waypoint")
+    require_reachable(_reach(robot, P, R), what="waypoint")
     knots = np.concatenate([[0.0], np.cumsum(chord)])
     path = GeometricPath(wps, knots, CubicSpline(knots, x, bc_type="natural"), R[0].copy(), L)
     _check_along(robot, path)
     return path
+
+
+def _reach(robot: Robot, position: Array, rotation: Array) -> IKResult:
+    """The inverse kinematics of poses for their reachability (compiled when available)."""
+    if fused.available():
+        zero = np.zeros((len(position), 6))
+        return fused.map_samples(robot, position, rotation, zero, zero, zero).ik
+    return inverse_kinematics(robot, position, rotation)
 
 
 def dense_positions(path: GeometricPath) -> Array:
@@ -266,7 +286,7 @@ def _check_along(robot: Robot, path: GeometricPath) -> None:
     reported with its segment, fraction, chains and reasons."""
     s = dense_positions(path)
     plat = path.platform(s)
-    ik = inverse_kinematics(robot, plat.position, plat.rotation)
+    ik = _reach(robot, plat.position, plat.rotation)
     bad = np.flatnonzero(~ik.reachable)
     if bad.size == 0:
         return

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control import load_robot
+from control import Pose, load_robot
 from control.dynamics import complete_inverse_dynamics
 from control.kinematics import inverse_kinematics
 from control.pose import matrix_from_rpy
@@ -92,3 +92,22 @@ def test_interpreted_kernel_is_the_compiled_one() -> None:
     for x, y in ((a.qd, b.qd), (a.qddd, b.qddd), (a.tau, b.tau), (a.ik.sliders, b.ik.sliders)):
         _close(x, y, 1e-13)
     np.testing.assert_array_equal(a.ik.status, b.ik.status)
+
+
+def test_omega_terms_match_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled ω', ω'', ω''' of a path equal the numpy ones, small angles included."""
+    from planner import path as path_mod
+    from planner.path import build_path
+
+    rng = np.random.default_rng(7)
+    x = HOME + np.column_stack(
+        [rng.uniform(-0.03, 0.03, (6, 3)), rng.uniform(-0.087, 0.087, (6, 3))]
+    )
+    x[1] = x[0] + [0.01, 0, 0, 1e-9, 0, 0]  # a tiny rotation near the start: the series
+    gp = build_path(ROBOT, [Pose.from_array(v) for v in x])
+    s = np.linspace(0.0, gp.length, 2000)
+    fast = gp.platform(s)
+    monkeypatch.setattr(path_mod.fused, "available", lambda: False)
+    slow = gp.platform(s)
+    for a, b in ((fast.d1, slow.d1), (fast.d2, slow.d2), (fast.d3, slow.d3)):
+        _close(a, b, 1e-10)
