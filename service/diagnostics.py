@@ -20,12 +20,25 @@ of CPU) and its Python-level wrappers (most of the writing cost) held the GIL; o
 for 125 ms while that happened: the simulated drives braked. The service's side now holds
 the GIL for about 3 ms per second, in steps well under a millisecond.
 
-Timeline ``time`` (a duration) is the service clock, CLOCK_MONOTONIC [s], rounded to the
-nanosecond: the clock the setpoints, states and events carry. Slider series hold six
-values per row ("slider 0" … "slider 5", chains counted from 0 as in :mod:`control`).
+Timelines: ``time`` (a duration) is the service clock [s] from the service's start, rounded
+to the nanosecond: the clock the setpoints, states and events carry (CLOCK_MONOTONIC, or
+the simulated clock), less its value at the origin (:meth:`Recorder.set_clock`, else the
+first time the recorder sees). ``wall_time`` (a timestamp) is when each row happened, in
+UTC: the recorder pairs the service clock with the system clock every ``drain_period``
+and the writer interpolates. The origin is kept as the static ``clock`` entity
+(``origin_ns``), so a reader gets the service clock back (:mod:`service.recording` does).
+Slider series hold six values per row ("slider 0" … "slider 5", chains counted from 0 as
+in :mod:`control`).
+
+Signals: the writer runs in its own session, ignoring SIGINT and SIGTERM from its first
+statement on (before its imports, which take a second), so a Ctrl-C or a SIGTERM to the
+service's process group reaches only the service; the service then closes the pipe (the
+writer's cue to write the rest and finish the file). A writer whose service died reads
+the end of its pipe and finishes the same way.
 
 Entity tree::
 
+    clock                      AnyValues origin_ns (service clock at time 0 [ns]), static
     robot                      ViewCoordinates (Z up), static
     robot/rails                6 rails over their strokes, static
     robot/sliders              Boxes3D, one per chain ("chain 0" …), at the measured slider
@@ -81,7 +94,7 @@ import time
 import urllib.parse
 import uuid
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import chain
 from operator import itemgetter
@@ -102,6 +115,8 @@ Array = NDArray[np.float64]
 
 APPLICATION_ID = "prrs"
 TIMELINE = "time"
+WALL_TIMELINE = "wall_time"  # when it happened (UTC)
+CLOCK_ENTITY = "clock"  # static: origin_ns, the service clock at 0 on ``time``
 SEQ_TIMELINE = "cmd_seq"  # the batch number of a commanded sample: the order of sending
 SLIDERS = [f"slider {i}" for i in range(6)]
 POSE = ["x", "y", "z", "roll", "pitch", "yaw"]
@@ -134,6 +149,14 @@ POSE_COLOURS = np.array(
 )  # fmt: skip
 SLIDER_HALF_SIZE = (0.03, 0.02, 0.012)  # [m] only for drawing
 _FRAME = struct.Struct("<Q")  # length prefix of a pickled batch on the pipe
+#: The writer process's program: signals meant for the service are ignored before
+#: anything is imported (``python -m`` would import this module first, about a second on
+#: a busy machine, during which a Ctrl-C of the group killed the writer, file and all).
+_WRITER_PROGRAM = (
+    "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+    "import sys; from service.diagnostics import main; sys.exit(main(sys.argv[1:]))"
+)
 
 
 @dataclass(frozen=True)
@@ -222,6 +245,32 @@ class Recorder:
         self._last_late: int | None = None
         self._now = -np.inf  # the newest service time seen
         self._cpu_batch = 0.0  # CPU since the last batch went out
+        self._clock: Callable[[], float] | None = None  # the service clock, if given
+        self._origin: float | None = None  # service time at 0 on the ``time`` timeline
+        # (service time, Unix time, CLOCK_MONOTONIC) when the latest state was published
+        # (the observer runs right after), and the pairs sent to the writer for wall time
+        self._state_clock: tuple[float, float, float] | None = None
+        self._anchors: list[tuple[float, float]] = []
+
+    def set_clock(self, now: Callable[[], float], origin: float | None = None) -> None:
+        """Use the service's clock ``now`` (e.g. ``MotionService.now``) for the times the
+        recorder stamps itself (when a batch went out, what a batch cost); ``origin``
+        (default: ``now()`` at this call, the service's start) is 0 on ``time``.
+
+        Without this call the recorder reads the service clock off the state messages
+        (their time, plus the CLOCK_MONOTONIC time since: exact in wall mode, close on a
+        simulated clock paced to real time) and the origin is the first time it sees.
+        """
+        self._clock = now
+        self._origin = float(now() if origin is None else origin)
+
+    def _service_now(self) -> float:
+        if self._clock is not None:
+            return self._clock()
+        latest = self._state_clock
+        if latest is None:
+            return time.monotonic()  # the service clock in wall mode
+        return latest[0] + (time.monotonic() - latest[2])
 
     # ---- the observer (control threads) ------------------------------------------------
 
@@ -234,10 +283,13 @@ class Recorder:
                 return
         elif kind == "cmd":
             if len(self._cmd) < limit:
-                # The wall time at send: the cmd observer runs right after the publication.
-                self._cmd.append((msg, time.monotonic()))
+                # The time of sending: the cmd observer runs right after the publication.
+                self._cmd.append((msg, self._service_now()))
                 return
         elif kind == "state":
+            t = msg.get("t")
+            if isinstance(t, float | int):
+                self._state_clock = (t, time.time(), time.monotonic())
             if len(self._state) < limit:
                 self._state.append(msg)
                 return
@@ -249,23 +301,28 @@ class Recorder:
     # ---- lifecycle -------------------------------------------------------------------
 
     def start(self) -> None:
-        args = [sys.executable, "-m", "service.diagnostics", *self.sinks.to_args()]
+        args = [sys.executable, "-c", _WRITER_PROGRAM, *self.sinks.to_args()]
         args += ["--nice", str(self.cfg.writer_nice)]
         if self.robot_file is not None:
             args += ["--robot", os.path.abspath(self.robot_file)]
-        # Its log goes where the service's goes; it ignores SIGINT and SIGTERM (a Ctrl-C or
-        # a stop of the whole group must not cut the file short) and ends when the pipe
-        # closes.
+        # Its log goes where the service's goes. In a session of its own and ignoring
+        # SIGINT and SIGTERM (a Ctrl-C or a stop of the whole group must not cut the file
+        # short), it ends when the pipe closes.
         try:
-            self._writer = subprocess.Popen(args, stdin=subprocess.PIPE)
+            self._writer = subprocess.Popen(args, stdin=subprocess.PIPE, start_new_session=True)
         except OSError:  # the service runs on without diagnostics
             log.exception("diagnostics: the writer process did not start; not recording")
             self._broken = True
         self._thread.start()
 
     def close(self) -> None:
-        """Send everything queued; wait (up to ``close_timeout``) for the writer to finish."""
+        """Send everything queued; wait (up to ``close_timeout``) for the writer to finish.
+
+        A recorder never started (the service stopped while starting) starts now, so that
+        what it queued is written all the same."""
         deadline = time.monotonic() + self.cfg.close_timeout
+        if self._thread.ident is None and not self._broken:
+            self.start()
         self._stop.set()
         if self._thread.ident is not None:
             self._thread.join(self.cfg.close_timeout)  # it sends the rest, closes the pipe
@@ -305,7 +362,13 @@ class Recorder:
         )  # fmt: skip
 
     def _tick(self, send: bool, final: bool = False) -> None:
-        cpu0, wall0 = time.thread_time(), time.monotonic()
+        cpu0, wall0, start = time.thread_time(), time.monotonic(), self._service_now()
+        latest = self._state_clock
+        if latest is not None:
+            if not self._anchors or latest[0] > self._anchors[-1][0]:
+                self._anchors.append(latest[:2])
+        elif self._clock is not None:
+            self._anchors.append((start, time.time()))
         # Each kind on its own: a bug in one must not lose the others' messages. Diagnostics
         # must not take the service down either: say so, go on.
         for convert, queue in (
@@ -321,7 +384,7 @@ class Recorder:
         cpu = time.thread_time() - cpu0
         if send:
             try:
-                self._send(final, wall0, self._cpu_batch + cpu)
+                self._send(final, start, wall0, self._cpu_batch + cpu)
             except Exception:
                 log.exception("diagnostics could not send a batch")
             cpu = time.thread_time() - cpu0
@@ -405,8 +468,15 @@ class Recorder:
 
     # ---- sending (the recorder's thread) ---------------------------------------------
 
-    def _send(self, final: bool, wall0: float, cpu: float) -> None:
+    def _send(self, final: bool, start: float, wall0: float, cpu: float) -> None:
         lists, self._lists = self._lists, {}
+        if self._origin is None:  # the first time seen: of a message, or now
+            firsts = [v[0] for k in ("cmd.t", "fb.t", "err.t", "est.t") if (v := lists.get(k))]
+            for kind, m in self._events:
+                t = m["start"] if kind == "plan" else m.get("t")
+                if isinstance(t, float | int):
+                    firsts.append(t)
+            self._origin = float(min(firsts, default=start))
 
         def rows(name: str, width: int) -> Array:
             return np.array(lists.get(name, ()), dtype=float).reshape(-1, width)
@@ -450,8 +520,11 @@ class Recorder:
             "now": self._now,
             "final": final,
             "dropped": self.dropped,
-            "cost": (wall0, time.monotonic() - wall0, cpu),
+            "cost": (start, time.monotonic() - wall0, cpu),
+            "origin": int(ns(self._origin)),
+            "anchors": self._anchors,
         }
+        self._anchors = []
         self._write(pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL))
 
     def _write(self, data: bytes) -> None:
@@ -515,10 +588,6 @@ def import_rerun() -> None:
     global rr, rrb
     import rerun as rr
     import rerun.blueprint as rrb
-
-
-def _time_column(t_ns: NDArray[np.int64]) -> rr.TimeColumn:
-    return rr.TimeColumn(TIMELINE, duration=t_ns.astype("timedelta64[ns]"))
 
 
 def quaternions_xyzw(R: Array) -> Array:
@@ -659,6 +728,9 @@ class Writer:
         self._dropped_reported = 0
         self._targets = 0  # plans seen
         self._now = -np.inf
+        self._origin_ns: int | None = None  # service clock at 0 on ``time`` [ns]
+        self._anchor_t = np.empty(0)  # service clock [s] ...
+        self._anchor_unix = np.empty(0)  # ... and Unix time [s] at the same instants
         self._cpu = time.process_time()  # [s] of this process at the last batch
         # Planned poses not yet written: (t, x y z r p y) waiting for a possible replacement.
         self._pose_cmd_t = np.empty(0)
@@ -671,6 +743,14 @@ class Writer:
 
     def write(self, payload: dict[str, Any]) -> None:
         """One batch of :meth:`Recorder._send`: series, 3-D frames, events and plans."""
+        if self._origin_ns is None:
+            self._origin_ns = int(payload["origin"])
+            self.rec.log(CLOCK_ENTITY, rr.AnyValues(origin_ns=self._origin_ns), static=True)
+        if payload["anchors"]:
+            t, unix = np.asarray(payload["anchors"], dtype=float).T
+            keep = t > (self._anchor_t[-1] if len(self._anchor_t) else -np.inf)
+            self._anchor_t = np.concatenate([self._anchor_t, t[keep]])
+            self._anchor_unix = np.concatenate([self._anchor_unix, unix[keep]])
         self._now = max(self._now, payload["now"])
         for entity, t_ns, values, seq in payload["series"]:
             self._scalars(entity, t_ns, values, seq)
@@ -685,7 +765,7 @@ class Writer:
         self._write_pose_cmd(payload["final"])
         dropped = payload["dropped"]
         if dropped > self._dropped_reported:
-            self._at(self._now)
+            self._at(self._now if np.isfinite(self._now) else payload["cost"][0])
             self.rec.log("events", rr.TextLog(
                 f"diagnostics dropped {dropped - self._dropped_reported} messages "
                 "(queue full)", level="WARN"))  # fmt: skip
@@ -763,7 +843,34 @@ class Writer:
     # ---- writing -----------------------------------------------------------------------
 
     def _at(self, t: float) -> None:
-        self.rec.set_time(TIMELINE, duration=np.timedelta64(int(ns(t)), "ns"))
+        """Log what follows at service time ``t`` [s] (on both timelines)."""
+        t_ns = ns([t])
+        self.rec.set_time(TIMELINE, duration=np.timedelta64(int(t_ns[0]) - self._origin, "ns"))
+        self.rec.set_time(WALL_TIMELINE, timestamp=self._wall(t_ns)[0])
+
+    @property
+    def _origin(self) -> int:
+        return 0 if self._origin_ns is None else self._origin_ns
+
+    def _wall(self, t_ns: NDArray[np.int64]) -> NDArray[np.datetime64]:
+        """When service times ``t_ns`` happened (UTC): interpolated between the recorder's
+        (service clock, Unix time) pairs, at the clock's rate before the first and after
+        the last."""
+        t = t_ns * 1e-9
+        at, unix = self._anchor_t, self._anchor_unix
+        if len(at) == 0:  # no pair yet: this process's clocks (right in wall mode)
+            at, unix = np.array([time.monotonic()]), np.array([time.time()])
+        wall = np.interp(t, at, unix)
+        wall = np.where(t < at[0], unix[0] + (t - at[0]), wall)
+        wall = np.where(t > at[-1], unix[-1] + (t - at[-1]), wall)
+        return np.round(wall * 1e9).astype(np.int64).astype("datetime64[ns]")
+
+    def _time_columns(self, t_ns: NDArray[np.int64]) -> list[rr.TimeColumn]:
+        """Rows at service times ``t_ns`` [ns] on both timelines."""
+        return [
+            rr.TimeColumn(TIMELINE, duration=(t_ns - self._origin).astype("timedelta64[ns]")),
+            rr.TimeColumn(WALL_TIMELINE, timestamp=self._wall(t_ns)),
+        ]
 
     def _scalars(
         self, entity: str, t_ns: Any, values: Any, seq: NDArray[np.int64] | None = None
@@ -772,7 +879,7 @@ class Writer:
         t_ns = np.asarray(t_ns, dtype=np.int64)
         if len(t_ns) == 0:
             return
-        indexes = [_time_column(t_ns)]
+        indexes = self._time_columns(t_ns)
         if seq is not None:
             indexes.append(rr.TimeColumn(SEQ_TIMELINE, sequence=seq))
         v = np.asarray(values, dtype=float).reshape(len(t_ns), -1)
@@ -785,14 +892,14 @@ class Writer:
         from control.pose import matrix_from_rpy
 
         robot = self.robot
-        t = _time_column(t_ns)
+        t = self._time_columns(t_ns)
         R = matrix_from_rpy(pose[:, 3:])
         ik = inverse_kinematics(robot, pose[:, :3], R)
         A = pose[:, None, :3] + ik.arms  # (N, 6, 3) spherical joint centres
         B = A - ik.rods  # universal joint centres
         self.rec.send_columns(
             "robot/platform",
-            indexes=[t],
+            indexes=t,
             columns=rr.Transform3D.columns(translation=pose[:, :3], quaternion=quaternions_xyzw(R)),
         )
         self._scalars("platform/condition", t_ns, ik.condition)
@@ -803,13 +910,13 @@ class Writer:
         )  # (N, 6, 3)
         self.rec.send_columns(
             "robot/sliders",
-            indexes=[t],
+            indexes=t,
             columns=rr.Boxes3D.columns(centers=centres.reshape(-1, 3)).partition([6] * n),
         )
         strips = np.stack([B, A], axis=2).reshape(-1, 2, 3).astype(np.float32)  # (N·6, 2, 3)
         self.rec.send_columns(
             "robot/rods",
-            indexes=[t],
+            indexes=t,
             columns=rr.LineStrips3D.columns(strips=strips).partition([6] * n),
         )
 

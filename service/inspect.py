@@ -13,6 +13,7 @@ import argparse
 import csv
 import json
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -91,8 +92,12 @@ def summarize(rec: Recording) -> dict[str, Any]:
             {"t": e["t"], **(e.get("detail") or {})} for e in events if e["event"] == "stopped"
         ],
         "views": [v.kind for v in rec.views],
+        # The service clock at 0 on the recording's time axis [s], and when that was (UTC).
+        "origin": rec.origin_ns * 1e-9,
+        "started_at": _utc(rec.started_at),
     }
-    entities = set(rec.entities)
+    # Entities with rows (each series entity has its static plot style from the start).
+    entities = {e for e in rec.entities if "Scalars:scalars" in rec.temporal_components(e)}
     if "forces/tau_ff" in entities:
         tau = commanded(rec, "forces/tau_ff")
         out["peak_tau_ff"] = np.abs(tau.values).max(axis=0).tolist()
@@ -123,6 +128,13 @@ def summarize(rec: Recording) -> dict[str, Any]:
     return out
 
 
+def _utc(unix: float | None) -> str | None:
+    """A Unix time as ISO 8601 in UTC, to the millisecond."""
+    if unix is None:
+        return None
+    return datetime.fromtimestamp(unix, timezone.utc).isoformat(timespec="milliseconds")
+
+
 def _fmt_s(v: float | None) -> str:
     return "   n/a  " if v is None else f"{v:7.3f} s"
 
@@ -130,10 +142,12 @@ def _fmt_s(v: float | None) -> str:
 def format_summary(s: dict[str, Any]) -> str:
     """The summary for people (forces in N, errors in µm, times in s and ms)."""
     lines = [f"recording {s['application_id']}/{s['recording_id']} ({s['file']})"]
+    if s.get("started_at"):
+        lines.append(f"service started {s['started_at'].replace('T', ' ')[:23]} UTC")
     if "time_span" in s:
-        t0, t1 = s["time_span"]
+        t0, t1 = (t - s.get("origin", 0.0) for t in s["time_span"])
         lines.append(
-            f"service time {t0:.3f} … {t1:.3f} s ({t1 - t0:.3f} s); setpoints "
+            f"setpoints from {t0:.3f} to {t1:.3f} s after the start ({t1 - t0:.3f} s): "
             f"{s['samples_sent']} sent, {s['samples_played']} played"
         )
     lines.append(f"motions ({len(s['motions'])}):")
@@ -153,7 +167,8 @@ def format_summary(s: dict[str, Any]) -> str:
         )
     faults = s["faults"]
     lines.append(f"faults: {len(faults) or 'none'}")
-    lines.extend(f"  t={f['t']:.3f} {f['code']}: {f['message']}" for f in faults)
+    origin = s.get("origin", 0.0)
+    lines.extend(f"  t={f['t'] - origin:.3f} s {f['code']}: {f['message']}" for f in faults)
     lines.append(f"stops: {len(s['stops']) or 'none'}")
     timing = []
     if "min_lead" in s:

@@ -5,11 +5,18 @@ this module is written against rerun-sdk 0.41, where ``rerun.chunk.RrdReader(pat
 lists the stores of a file (``recordings()``, ``blueprints()``) and ``stream(store=...)``
 yields its chunks, each convertible to a pyarrow ``RecordBatch``: a ``RowId`` column
 (16-byte TUIDs, big-endian), one column per timeline (``time``: ``duration[ns]``,
-``cmd_seq``: ``int64``) and one ``list<...>`` column per component (``"Scalars:scalars"``,
-``"TextLog:text"``, or the bare name of an ``AnyValues`` field such as ``"event"``). The
-rows of a chunk come sorted by ``time`` (not in the order they were logged).
+``wall_time``: ``timestamp[ns]``, ``cmd_seq``: ``int64``) and one ``list<...>`` column per
+component (``"Scalars:scalars"``, ``"TextLog:text"``, or the bare name of an ``AnyValues``
+field such as ``"event"``). The rows of a chunk come sorted by ``time`` (not in the order
+they were logged). The same reading works with rerun-sdk 0.46 (the version
+constraints.txt pins).
 The DataFrame query API (``ChunkStore.reader``) needs the ``[catalog]`` extra
 (datafusion) and is not used. Everything above this module sees plain numpy arrays.
+
+Times come back on the service clock, as the messages carry them: a recording's ``time``
+timeline starts at 0 at the service's start, and its static ``clock`` entity holds the
+service clock there (``origin_ns``), which :class:`Recording` adds back. A recording
+without it (made before the timelines moved to 0) reads as it was written.
 """
 
 from __future__ import annotations
@@ -24,7 +31,9 @@ import pyarrow.compute as pc
 from numpy.typing import NDArray
 
 TIMELINE = "time"
+WALL_TIMELINE = "wall_time"
 SEQ_TIMELINE = "cmd_seq"
+CLOCK_ENTITY = "clock"
 ROW_ID = "rerun.controls.RowId"
 
 
@@ -32,8 +41,9 @@ ROW_ID = "rerun.controls.RowId"
 class Series:
     """The rows of one component of one entity, in time order (ties: in log order).
 
-    ``t_ns``: (N,) times on the ``time`` timeline [ns]; ``values``: (N, k) floats when
-    every row holds k numbers, else a list of per-row Python values.
+    ``t_ns``: (N,) service-clock times [ns] (the ``time`` timeline plus the recording's
+    origin); ``values``: (N, k) floats when every row holds k numbers, else a list of
+    per-row Python values.
     """
 
     entity: str
@@ -84,8 +94,16 @@ class Recording:
         self.recording_id: str = store.recording_id
         self._temporal: dict[tuple[str, str], _Parts] = {}
         self._static: dict[tuple[str, str], Any] = {}
+        #: The service clock at 0 on the ``time`` timeline [ns] (0: none recorded).
+        self.origin_ns = 0
+        #: Unix time [s] at the service clock's origin, from the wall-clock timeline
+        #: (None without one).
+        self.started_at: float | None = None
         for chunk in reader.stream(store=store):
-            self._add(chunk.entity_path, chunk.is_static, chunk.to_record_batch())
+            rb = chunk.to_record_batch()
+            if chunk.entity_path.strip("/") == CLOCK_ENTITY and "origin_ns" in rb.schema.names:
+                self.origin_ns = int(pc.list_flatten(rb.column("origin_ns"))[0].as_py())
+            self._add(chunk.entity_path, chunk.is_static, rb)
         self.views: list[View] = []
         for bp in reader.blueprints():
             for chunk in reader.stream(store=bp):
@@ -101,6 +119,11 @@ class Recording:
             return
         rows = _row_ids(rb.column(ROW_ID))
         t = rb.column(TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False)
+        if WALL_TIMELINE in names and len(t):  # the earliest row gives the origin's date
+            wall = rb.column(WALL_TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False)
+            i = int(np.argmin(t))
+            at = float(wall[i] - t[i]) * 1e-9
+            self.started_at = at if self.started_at is None else min(self.started_at, at)
         seq = (
             rb.column(SEQ_TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False)
             if SEQ_TIMELINE in names
@@ -168,7 +191,7 @@ class Recording:
         rows = np.concatenate(parts.row_ids)
         t = np.concatenate(parts.t_ns)
         order = np.lexsort((rows, t))
-        t = t[order]
+        t = t[order] + self.origin_ns
         seq = (
             np.concatenate(parts.seq)[order]
             if len(parts.seq) == len(parts.t_ns) and parts.seq

@@ -7,6 +7,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -172,7 +174,7 @@ def test_commanded_positions_equal_the_commands_sent_sample_by_sample(
     The recording may hold more: the recorder sees each batch before it is published, and
     on a busy machine zenoh drops some on their way to a slow subscriber (this test)."""
     seqs = run.seqs
-    assert seqs == sorted(seqs) and len(seqs) > 300
+    assert seqs == sorted(seqs) and len(seqs) > 100  # fewer, longer batches on the sim clock
     got = set(seqs)
     q = in_batches(rec.series("sliders/q_cmd"))
     assert q.seq is not None
@@ -296,3 +298,98 @@ def test_quaternions_for_rerun_match_the_rotations() -> None:
     rotated = p + 2 * w * vp + 2 * np.cross(v, vp)
     np.testing.assert_allclose(rotated, np.einsum("nij,nj->ni", R, p), atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(xyzw, axis=1), 1.0, atol=1e-15)
+
+
+# ---- signals: everything observed before a Ctrl-C is in the file --------------------
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: A stand-in for `prrs serve --rerun-save`: feeds a recorder one planned motion (its plan,
+#: events, every setpoint, 100 Hz states, 1 kHz feedback) on a service clock starting at
+#: 1000 s, starts the recorder, says "ready" and waits for SIGINT or SIGTERM, then closes
+#: the recorder as the service does.
+_FAKE_SERVICE = r"""
+import json, signal, sys, threading, time
+import numpy as np
+from control import load_robot
+from planner.plan import plan
+from planner.request import parse_request
+from service.diagnostics import Recorder, Sinks
+
+done = threading.Event()
+for sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(sig, lambda *_: done.set())
+robot = load_robot()
+target = {"position": list(np.add(robot.home.position, [0.0, 0.02, 0.0]))}
+traj = plan(robot, parse_request({"kind": "ptp", "target": target}))
+t0, start = 1000.0, 1000.5
+rec = Recorder(Sinks(save=sys.argv[1]))
+rec.set_clock(lambda: start + traj.duration + 0.5, origin=t0)
+rec("event", {"t": start - 0.01, "event": "motion_started", "motion_id": "m1",
+              "detail": {"request": {"kind": "ptp", "target": target}, **traj.summary()}})
+rec("plan", {"motion_id": "m1", "start": start, "trajectory": traj})
+t = start + traj.t
+for seq, k in enumerate(range(0, len(t), 20)):
+    rec("cmd", {"seq": seq, "motion_id": "m1", "samples": [
+        {"t": float(t[i]), "q": traj.q[i].tolist(), "qd": traj.qd[i].tolist(),
+         "qdd": traj.qdd[i].tolist(), "tau_ff": traj.tau_ff[i].tolist()}
+        for i in range(k, min(k + 20, len(t)))]})
+for i in range(len(t)):
+    rec("feedback", {"t": float(t[i]), "q": traj.q[i].tolist(), "qd": traj.qd[i].tolist()})
+    if i % 10 == 0:
+        rec("state", {"t": float(t[i]), "q": traj.q[i].tolist(), "following_error": [0.0] * 6,
+                      "pose": {"position": traj.position[i].tolist(), "rpy": traj.rpy[i].tolist()}})
+rec("event", {"t": float(t[-1]), "event": "motion_finished", "motion_id": "m1",
+              "detail": {"duration": traj.duration}})
+rec.start()
+print(json.dumps({"ready": True, "samples": len(t), "t_first": float(t[0]),
+                  "t_last": float(t[-1]), "unix": time.time()}), flush=True)
+done.wait(60)
+rec.close()
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_process_group_while_the_writer_starts_loses_nothing(
+    tmp_path: Path, sig: int
+) -> None:
+    """Ctrl-C (SIGINT to the whole process group) or SIGTERM at once after the recorder
+    started, while its writer process is still importing: the writer survives, the
+    service's side hands it everything, and the .rrd holds the whole motion, with the
+    ``time`` timeline from 0 at the service's origin and ``wall_time`` when it happened.
+    No process prints a traceback."""
+    rrd = tmp_path / "signalled.rrd"
+    child = subprocess.Popen(
+        [sys.executable, "-c", _FAKE_SERVICE, str(rrd)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own group, as a terminal's job: the signal goes to all
+    )
+    try:
+        assert child.stdout is not None
+        ready = json.loads(child.stdout.readline())
+        began = time.monotonic()
+        os.killpg(child.pid, sig)
+        _, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+    closed = time.monotonic() - began
+    assert child.returncode == 0, err
+    assert "Traceback" not in err, err
+    rec = Recording(rrd)
+    q = rec.series("sliders/q_cmd")
+    assert len(q) == ready["samples"]  # every setpoint fed before the signal
+    assert q.t[0] == pytest.approx(ready["t_first"]) and q.t[-1] == pytest.approx(ready["t_last"])
+    assert len(rec.series("sliders/q")) == ready["samples"]
+    events = [json.loads(e)["event"] for e in rec.texts("events", "event").values]
+    assert events == ["motion_started", "motion_finished"]
+    assert "plans" in rec.entities and "platform/pose_cmd" in rec.entities
+    # The time axis starts at the origin the service gave (1000 s on its clock) ...
+    assert rec.origin_ns == 1000 * 10**9
+    # ... and the wall clock says when: within the seconds the child ran.
+    assert rec.started_at is not None
+    assert ready["unix"] - 120 < rec.started_at < ready["unix"] + 1
+    print(f"\n{signal.Signals(sig).name}: recording complete {closed:.2f} s after the signal")
