@@ -77,7 +77,7 @@ def _drive_counts(stack: LocalStack) -> np.ndarray:
     with stack._lock:
         fb = stack.feedback[-1]
     keys = ("late_samples", "late_in_host_stalls", "host_stalls", "host_stall_longest")
-    return np.array([fb[k] for k in keys], dtype=float)
+    return np.array([fb.get(k, 0) for k in keys], dtype=float)  # none on the sim clock
 
 
 def run_load(

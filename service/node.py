@@ -114,6 +114,7 @@ class MotionService:
         self._held = 0  # sim clock: requests being planned; the stream sends nothing more
         self._feedback_inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         self.goals = GoalMonitor(robot, self.cfg.goal)
+        self._failed: dict[str, dict[str, str]] = {}  # motion id → why, for a fault's
         self.timeline: Timeline | None = None  # until the first feedback arrives
         self.guard = Guard(robot, self.cfg.dt)
         self.fault: dict[str, str] | None = None
@@ -549,6 +550,13 @@ class MotionService:
                                                 code=code, message=message):  # fmt: skip
             self._emit(event, mid, **d)
         self._schedule_stop(code)
+        tl = self.timeline
+        with self._lock:  # motions that end before the stop starts did not end well either
+            ending = (
+                [g.motion_id for g in tl.segments if g.motion_id and not g.was_cut] if tl else []
+            )
+        for mid in ending:
+            self._failed[mid] = {"code": code, "message": f"a fault ({code}) came before it ended"}
 
     def _supervise(self, now: float) -> None:
         if self._pending_fault is not None:
@@ -705,7 +713,12 @@ class MotionService:
         with self._lock:
             done = tl.prune(now)
         for seg in done:
-            if seg.motion_id is not None and not seg.was_cut:
+            if seg.motion_id in self._failed:
+                why = self._failed.pop(seg.motion_id)
+                err = self.goals.max_following(seg.motion_id)
+                self.goals.forget(seg.motion_id)
+                self._emit("motion_failed", seg.motion_id, max_following_error=err, **why)
+            elif seg.motion_id is not None and not seg.was_cut:
                 tr = seg.trajectory
                 final = tr.state(len(tr.t) - 1)
                 target = (final.position, final.rotation)

@@ -1,6 +1,37 @@
-"""The tests' stack: :class:`service.launch.LocalStack` (real processes on loopback)."""
+"""The tests' stack: :class:`service.launch.LocalStack` (real processes on loopback), on
+the simulated clock paced to real time unless a test asks for the wall clock.
 
-from service.launch import LocalStack as Stack
-from service.launch import free_port
+Paced lockstep keeps the wall-clock sleeps of these tests meaningful ("0.15 s into the
+move" is at most 0.15 s of simulated time), while a slow or frozen host only slows
+simulated time down: no drive brakes for lack of setpoints. Tests that need exact
+simulated instants use :mod:`service.testing` instead.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from service.launch import LocalStack, free_port
+
+#: Wall seconds without a sign of the peer before it counts as dead, in these tests.
+SIM_TIMEOUT = "2"
+
+
+class Stack(LocalStack):
+    def __init__(
+        self,
+        tmp: Path,
+        *,
+        clock: str = "sim",
+        sim_args: tuple[str, ...] = (),
+        serve_args: tuple[str, ...] = (),
+        **kwargs: Any,
+    ) -> None:
+        if clock == "sim":
+            sim_args = ("--pace", "1", "--sim-timeout", SIM_TIMEOUT, *sim_args)
+            serve_args = ("--sim-timeout", SIM_TIMEOUT, *serve_args)
+        super().__init__(tmp, clock=clock, sim_args=sim_args, serve_args=serve_args, **kwargs)
+
 
 __all__ = ["Stack", "free_port"]

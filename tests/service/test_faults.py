@@ -1,5 +1,8 @@
 """Faults the service survives (real processes on loopback): for each, what the robot does
-(it ends at rest inside its limits) and the events a person sees."""
+(it ends at rest inside its limits) and the events a person sees. The service's own logic
+runs on the simulated clock paced to real time (tests.service.stack); what only the wall
+clock shows (a stalled service or a dropped link makes the drives brake) on the wall
+clock."""
 
 from __future__ import annotations
 
@@ -15,13 +18,23 @@ import pytest
 
 from control import load_robot
 from service.launch import LocalStack
+from tests.service.stack import Stack
 
 ROBOT = load_robot()
 SL = ROBOT.limits.slider
 
 
+def _let_time_pass(stack: LocalStack, seconds: float) -> None:
+    """Wait until ``seconds`` have passed on the service's clock (simulated or wall)."""
+    t0 = stack.client.status()["t"]
+    deadline = time.monotonic() + 20 * seconds + 10
+    while stack.client.status()["t"] < t0 + seconds and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def _ends_at_rest_inside_limits(stack: LocalStack, settle: float = 0.8) -> None:
-    time.sleep(settle)
+    _let_time_pass(stack, settle)
+    time.sleep(0.1)  # the feedback that shows it reaches the test's recorder
     st = stack.stream()
     assert (st["q"] >= ROBOT.stroke[:, 0]).all() and (st["q"] <= ROBOT.stroke[:, 1]).all()
     assert np.abs(st["qd"]).max() <= SL.velocity * (1 + 1e-6)
@@ -36,7 +49,7 @@ def test_a_sudden_external_force_trips_following_error_and_stops(tmp_path: Path)
     """A 600 N push on the platform, switched on while the robot moves, against a 1 mm
     following-error limit: the drives fall behind, the service reports following_error,
     stops, and refuses motion until reset."""
-    s = LocalStack(
+    s = Stack(
         tmp_path,
         serve_args=("--following-error-limit", "0.001"),
         sim_args=("--disturbance", "0", "-600", "0", "0", "0", "0", "--disturbance-after", "6"),
@@ -82,7 +95,7 @@ def test_an_unknown_15_kg_payload_is_carried_with_a_larger_following_error(
     carry it; the move finishes, the following error grows (measured 0.37-0.38 mm against
     ~1 µm without) but stays under the 5 mm limit, and the platform ends within 0.3 mm of
     the target (the drives' stiffness against the unmodelled weight)."""
-    s = LocalStack(tmp_path, sim_args=("--payload", "15"))
+    s = Stack(tmp_path, sim_args=("--payload", "15"))
     try:
         n0 = len(s.states)
         target = np.add(ROBOT.home.position, [0.0, 0.1, 0.02])
@@ -104,7 +117,7 @@ def test_an_unknown_15_kg_payload_trips_a_tight_following_error_limit(tmp_path: 
     rest inside its limits, and motion is refused until reset. (From 20 kg on, the drives'
     loops, tuned for the robot without payload, ring for seconds after the stop: see the
     README.)"""
-    s = LocalStack(tmp_path, sim_args=("--payload", "15"),
+    s = Stack(tmp_path, sim_args=("--payload", "15"),
                    serve_args=("--following-error-limit", "0.0002"))  # fmt: skip
     try:
         try:
@@ -127,7 +140,7 @@ def test_saturating_drives_trip_and_stop(tmp_path: Path) -> None:
     """Drives limited to 45 N: holding at home takes ~33 N, at the target ~71 N. On the way
     the drives saturate, fall behind and brake (their overload protection, a mechanical
     brake); the service sees the fault, stops, and the robot ends at rest."""
-    s = LocalStack(tmp_path, sim_args=("--force-limit", "45"))
+    s = Stack(tmp_path, sim_args=("--force-limit", "45"))
     try:
         r = s.client.move([0.0, 0.15, -0.0802])
         end = s.client.wait(r["motion_id"], timeout=10)
@@ -141,7 +154,7 @@ def test_saturating_drives_trip_and_stop(tmp_path: Path) -> None:
 
 def test_garbage_feedback_trips_a_fault(tmp_path: Path) -> None:
     """Feedback with NaN (a broken sensor) is a feedback_invalid fault and a stop."""
-    s = LocalStack(tmp_path)
+    s = Stack(tmp_path)
     try:
         pub = s.session.declare_publisher(s.keys["feedback"])
         pub.put(b'{"t": 1.0, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
@@ -156,7 +169,7 @@ def test_a_jump_in_feedback_trips_following_error(tmp_path: Path) -> None:
     """One feedback sample whose slider 3 jumps 10 mm (a glitching encoder) among the
     drives' good ones: the service checks every sample, so it reports following_error on
     slider 3 and stops."""
-    s = LocalStack(tmp_path)
+    s = Stack(tmp_path)
     try:
         with s._lock:
             fb = dict(s.feedback[-1])
@@ -216,16 +229,17 @@ for r in s.get(sys.argv[2], payload=body.encode(), timeout=10):
 def test_a_client_that_dies_mid_request_harms_nothing(tmp_path: Path) -> None:
     """A client killed while its (slow, path) request is being planned: the service
     replies into the void, keeps streaming and serves the next client."""
-    s = LocalStack(tmp_path)
+    s = Stack(tmp_path)
     try:
         p = subprocess.Popen([sys.executable, "-c", CLIENT, s.endpoint, s.keys["motion"]])
         time.sleep(1.5)  # the request is in, its path is being planned
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=10)
         time.sleep(1.0)
-        n = len(s.cmd)
-        time.sleep(0.5)
-        assert len(s.cmd) > n + 50  # still streaming
+        t_sent = s.stream()["t"][-1]
+        _let_time_pass(s, 0.5)
+        time.sleep(0.1)
+        assert s.stream()["t"][-1] > t_sent + 0.4  # still streaming
         assert s.client.status()["ok"]
         with s._lock:
             started = [e for e in s.events if e["event"] == "motion_started"]

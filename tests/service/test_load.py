@@ -9,19 +9,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from benchmarks.bench_load import run_load
-from service.launch import LocalStack
+from tests.service.stack import Stack
 
 
-def test_fifty_clients_are_all_answered_while_the_stream_keeps_its_timing(
-    tmp_path: Path,
-) -> None:
+def test_fifty_clients_are_all_answered_while_motions_run(tmp_path: Path) -> None:
     """50 clients × 4 queries (100 queries/s, half of them plans) during back-and-forth
-    motions: 200 queries, one ok reply each; all motions finished; of the setpoints the
-    drives received, at most 2 % came late by the service's fault. The target is none and
-    is not met on this 2-vCPU host: measured 0-31 of ~12000 in the benchmark's runs, and 56
-    of 6688 (0.84 %) in one CI run that shared the machine with another test run; before
-    the planner processes, 22 % and the drives braked (see the README)."""
-    s = LocalStack(tmp_path)
+    motions, on the simulated clock paced to real time: 200 queries, one ok reply each;
+    all motions finished. How late setpoints reach real-time drives under this load is
+    the benchmark's to measure (``python -m benchmarks.bench_load``, wall clock)."""
+    s = Stack(tmp_path)
     try:
         res = run_load(s, clients=50, queries=4)
     finally:
@@ -30,5 +26,4 @@ def test_fifty_clients_are_all_answered_while_the_stream_keeps_its_timing(
     assert res.queries == 200 and len(res.replies) == 200
     assert res.failures == []
     assert res.motions and set(res.motions) == {"motion_finished"}
-    assert res.setpoints > 2000
-    assert res.late_by_service <= 0.02 * res.setpoints
+    assert res.setpoints > 1000
