@@ -38,8 +38,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from control.kinematics import IKResult
+from control.kinematics import IKResult, inverse_kinematics
 from control.robot import Robot
+from control.screws import exp_so3
 
 Array = NDArray[np.float64]
 
@@ -572,3 +573,126 @@ def omega_terms(
     args = [np.ascontiguousarray(x, dtype=float) for x in (phi, f1, f2, f3)]
     _omega_compiled(*args, float(eps), _SERIES, w1, w2, w3)
     return w1, w2, w3
+
+
+# ---- what the planner needs around the kernel ------------------------------------------
+
+
+def _maxima_kernel(
+    qd: Array, qdd: Array, qddd: Array, tau: Array, tw: Array, ac: Array, jk: Array,
+    value: Array, index: Array,
+) -> None:  # fmt: skip
+    """Largest value and its sample of the ten series of :func:`planner.limits.evaluate_limits`,
+    in its order: |q̇|, |q̈|, |q⃛|, |τ| (max over sliders), then |v|, |ω|, |v̇|, |ω̇|, |v⃛|, |ω̈|."""
+    value[:] = -1.0
+    index[:] = 0
+    for k in range(qd.shape[0]):
+        for s, x in enumerate((qd, qdd, qddd, tau)):
+            m = 0.0
+            for i in range(6):
+                m = max(m, abs(x[k, i]))
+            if m > value[s]:
+                value[s] = m
+                index[s] = k
+        for s, x in enumerate((tw, ac, jk)):
+            for h in range(2):
+                o = 3 * h
+                m = np.sqrt(x[k, o] ** 2 + x[k, o + 1] ** 2 + x[k, o + 2] ** 2)
+                if m > value[4 + 2 * s + h]:
+                    value[4 + 2 * s + h] = m
+                    index[4 + 2 * s + h] = k
+
+
+def _cubic_kernel(
+    starts: Array, p: Array, v: Array, a: Array, j: Array, t: Array, out: Array, col: int
+) -> None:
+    """Position, velocity, acceleration, jerk of one piecewise-cubic coordinate at times t
+    (segment i from starts[i] to starts[i + 1], at rest after the last) into out[:, col],
+    out[:, 6 + col], out[:, 12 + col], out[:, 18 + col], as :func:`planner.ptp._sample`."""
+    n_seg = len(p)
+    i = 0
+    for k in range(len(t)):
+        tk = t[k]
+        while i < n_seg - 1 and tk >= starts[i + 1]:
+            i += 1
+        h = min(tk - starts[i], starts[i + 1] - starts[i])
+        out[k, col] = p[i] + h * (v[i] + h * (a[i] / 2 + h * j[i] / 6))
+        out[k, 6 + col] = v[i] + h * (a[i] + h * j[i] / 2)
+        out[k, 12 + col] = a[i] + h * j[i]
+        out[k, 18 + col] = 0.0 if tk >= starts[n_seg] else j[i]
+
+
+if _njit is not None:
+    _maxima_compiled = _njit(_maxima_kernel)
+    _cubic_compiled = _njit(_cubic_kernel)
+
+
+def limit_maxima(
+    qd: Array, qdd: Array, qddd: Array, tau: Array, tw: Array, ac: Array, jk: Array
+) -> tuple[Array, NDArray[np.int64]]:
+    """(10,) maxima and (10,) their samples of the limited series (see :func:`_maxima_kernel`)."""
+    value, index = np.empty(10), np.empty(10, dtype=np.int64)
+    args = [np.ascontiguousarray(x, dtype=float) for x in (qd, qdd, qddd, tau, tw, ac, jk)]
+    _maxima_compiled(*args, value, index)
+    return value, index
+
+
+def piecewise_cubics(segments: list[tuple[Array, Array, Array, Array, Array]], t: Array) -> Array:
+    """(N, 24) [x, ẋ, ẍ, x⃛] of six piecewise-cubic coordinates at sorted times t; each
+    segment table is (starts (S + 1,), p, v, a, j (S,))."""
+    out = np.empty((len(t), 24))
+    tt = np.ascontiguousarray(t, dtype=float)
+    for col, seg in enumerate(segments):
+        _cubic_compiled(*(np.ascontiguousarray(x, dtype=float) for x in seg), tt, out, col)
+    return out
+
+
+def reach(robot: Robot, position: Array, rotation: Array) -> IKResult:
+    """The inverse kinematics of poses (N, 3), (N, 3, 3) or one pose, for their
+    reachability: compiled when available, else :func:`control.kinematics.inverse_kinematics`."""
+    if not available():
+        return inverse_kinematics(robot, position, rotation)
+    p = np.asarray(position, dtype=float).reshape(-1, 3)
+    zero = np.zeros((len(p), 6))
+    return map_samples(robot, p, np.asarray(rotation).reshape(-1, 3, 3), zero, zero, zero).ik
+
+
+def _rotations_kernel(phi: Array, R0: Array, out: Array) -> None:
+    """exp(φ_k) R0 for every rotation vector φ_k: Rodrigues, R = cos θ I + (sin θ/θ) φ̂ +
+    ((1 − cos θ)/θ²) φ φᵀ, with the coefficients of :func:`control.screws.exp_so3`."""
+    for k in range(phi.shape[0]):
+        x, y, z = phi[k, 0], phi[k, 1], phi[k, 2]
+        t2 = x * x + y * y + z * z
+        t = np.sqrt(t2)
+        if t < 1e-2:  # control.screws._SERIES_ANGLE
+            a = 1 - t2 / 6 * (1 - t2 / 20 * (1 - t2 / 42))
+            b = 0.5 - t2 / 24 * (1 - t2 / 30 * (1 - t2 / 56))
+        else:
+            a = np.sin(t) / t
+            b = 2 * np.sin(t / 2) ** 2 / t2
+        c = np.cos(t)
+        E = (
+            (c + b * x * x, b * x * y - a * z, b * x * z + a * y),
+            (b * x * y + a * z, c + b * y * y, b * y * z - a * x),
+            (b * x * z - a * y, b * y * z + a * x, c + b * z * z),
+        )
+        for i in range(3):
+            for j in range(3):
+                out[k, i, j] = E[i][0] * R0[0, j] + E[i][1] * R0[1, j] + E[i][2] * R0[2, j]
+
+
+if _njit is not None:
+    _rotations_compiled = _njit(_rotations_kernel)
+
+
+def rotations(phi: Array, R0: Array) -> Array:
+    """(N, 3, 3) exp(φ) R0 for rotation vectors φ (N, 3): compiled
+    ``control.screws.exp_so3(phi) @ R0`` when available."""
+    if not available():
+        out: Array = exp_so3(phi) @ R0
+        return out
+    res = np.empty((len(phi), 3, 3))
+    _rotations_compiled(
+        np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(R0, dtype=float), res
+    )
+    return res

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from control.kinematics import IKResult
 from control.rates import ChainRates
 from control.robot import Robot
+from planner import fused
 
 Array = NDArray[np.float64]
 
@@ -104,6 +105,17 @@ def evaluate_limits(
 ) -> LimitReport:
     """Measure every limit on every sample (see the module docstring)."""
     sl, pl = robot.limits.slider, robot.limits.platform
+    if fused.available():  # the same maxima in one compiled pass
+        top, at = fused.limit_maxima(qd, qdd, qddd, tau, twist, accel, jerk)
+        bounds_ = (sl.velocity, sl.acceleration, sl.jerk, sl.force, pl.velocity,
+                   pl.angular_velocity, pl.acceleration, pl.angular_acceleration, pl.jerk,
+                   pl.angular_jerk)  # fmt: skip
+        names = SLIDER_LIMITS + PLATFORM_LIMITS
+        ratios = {k: float(top[i] / bounds_[i]) for i, k in enumerate(names)}
+        worst = {k: int(at[i]) for i, k in enumerate(names)}
+        values = {k: float(top[i]) for i, k in enumerate(names)}
+        bounds = {k: float(bounds_[i]) for i, k in enumerate(names)}
+        return _report(ik, ratios, worst, values, bounds)
     series: dict[str, tuple[Array, float]] = {
         "slider_velocity": (np.abs(qd).max(axis=1), sl.velocity),
         "slider_acceleration": (np.abs(qdd).max(axis=1), sl.acceleration),
@@ -126,6 +138,16 @@ def evaluate_limits(
         worst[name] = k
         values[name] = float(v[k])
         bounds[name] = float(bound)
+    return _report(ik, ratios, worst, values, bounds)
+
+
+def _report(
+    ik: IKResult,
+    ratios: dict[str, float],
+    worst: dict[str, int],
+    values: dict[str, float],
+    bounds: dict[str, float],
+) -> LimitReport:
     bad = np.flatnonzero(~ik.reachable)
     first = int(bad[0]) if bad.size else None
     reasons = tuple(ik.why(first)) if first is not None else ()

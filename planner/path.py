@@ -46,7 +46,7 @@ from control.kinematics import ChainStatus, IKResult, explain, inverse_kinematic
 from control.pose import Pose
 from control.rates import chain_rates
 from control.robot import Robot
-from control.screws import exp_so3, log_so3, so3_left_jacobian, so3_left_jacobian_dot
+from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner import fused
 from planner.limits import slider_jerk
 from planner.retime import QPStats, SpeedProfile, jerk_limited, planning_factors, tighten
@@ -145,7 +145,7 @@ class GeometricPath:
         return PlatformTerms(
             s=s,
             position=x0[:, :3],
-            rotation=exp_so3(phi) @ self.R0,
+            rotation=fused.rotations(phi, self.R0),
             d1=np.concatenate([x1[:, :3], w1], axis=1),
             d2=np.concatenate([x2[:, :3], w2], axis=1),
             d3=np.concatenate([x3[:, :3], w3], axis=1),
@@ -242,19 +242,11 @@ def build_path(robot: Robot, waypoints: Sequence[Pose]) -> GeometricPath:
             f"waypoints {k} and {k + 1} are the same pose; remove the duplicate", waypoint=k + 1
         )
     # The request is well formed; now the robot: the waypoints, then the path between.
-    require_reachable(_reach(robot, P, R), what="waypoint")
+    require_reachable(fused.reach(robot, P, R), what="waypoint")
     knots = np.concatenate([[0.0], np.cumsum(chord)])
     path = GeometricPath(wps, knots, CubicSpline(knots, x, bc_type="natural"), R[0].copy(), L)
     _check_along(robot, path)
     return path
-
-
-def _reach(robot: Robot, position: Array, rotation: Array) -> IKResult:
-    """The inverse kinematics of poses for their reachability (compiled when available)."""
-    if fused.available():
-        zero = np.zeros((len(position), 6))
-        return fused.map_samples(robot, position, rotation, zero, zero, zero).ik
-    return inverse_kinematics(robot, position, rotation)
 
 
 def dense_positions(path: GeometricPath) -> Array:
@@ -286,7 +278,7 @@ def _check_along(robot: Robot, path: GeometricPath) -> None:
     reported with its segment, fraction, chains and reasons."""
     s = dense_positions(path)
     plat = path.platform(s)
-    ik = _reach(robot, plat.position, plat.rotation)
+    ik = fused.reach(robot, plat.position, plat.rotation)
     bad = np.flatnonzero(~ik.reachable)
     if bad.size == 0:
         return

@@ -42,10 +42,11 @@ from control.errors import (
     SingularError,
     UnreachableError,
 )
-from control.kinematics import inverse_kinematics, require_reachable
+from control.kinematics import require_reachable
 from control.pose import Pose
 from control.robot import Robot
-from control.screws import exp_so3, log_so3, so3_left_jacobian, so3_left_jacobian_dot
+from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
+from planner import fused
 from planner.limits import TOLERANCE
 from planner.trajectory import PlatformState, Trajectory, build_trajectory
 
@@ -134,17 +135,23 @@ def _solve(
 def _sample(traj: RuckigTrajectory, t: Array) -> tuple[Array, Array, Array, Array]:
     """Position, velocity, acceleration and jerk (N, 6) of a ruckig trajectory at times t,
     evaluated from its piecewise-cubic profiles in one pass (no per-sample calls)."""
-    out = [np.empty((len(t), 6)) for _ in range(4)]
-    for k, prof in enumerate(traj.profiles[0]):
+    tables = []
+    for prof in traj.profiles[0]:
         seg_t = [*prof.brake.t, *prof.t]
         seg = np.array([
             [*prof.brake.p, *prof.p[:7]], [*prof.brake.v, *prof.v[:7]],
             [*prof.brake.a, *prof.a[:7]], [*prof.brake.j, *prof.j],
         ])  # fmt: skip
-        starts = np.concatenate([[0.0], np.cumsum(seg_t)])
-        i = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(seg_t) - 1)
-        h = np.minimum(t - starts[i], np.asarray(seg_t)[i])
-        p0, v0, a0, j = seg[0, i], seg[1, i], seg[2, i], seg[3, i]
+        tables.append((np.concatenate([[0.0], np.cumsum(seg_t)]), seg[0], seg[1], seg[2], seg[3]))
+    if fused.available():  # the same cubics, compiled
+        c = fused.piecewise_cubics(tables, t)
+        return c[:, :6], c[:, 6:12], c[:, 12:18], c[:, 18:]
+    out = [np.empty((len(t), 6)) for _ in range(4)]
+    for k, (starts, ps, vs, accs, js) in enumerate(tables):
+        durations = np.diff(starts)
+        i = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(durations) - 1)
+        h = np.minimum(t - starts[i], durations[i])
+        p0, v0, a0, j = ps[i], vs[i], accs[i], js[i]
         out[0][:, k] = p0 + h * (v0 + h * (a0 / 2 + h * j / 6))
         out[1][:, k] = v0 + h * (a0 + h * j / 2)
         out[2][:, k] = a0 + h * j
@@ -161,7 +168,7 @@ def _platform_motion(
     rest), where ω = φ̇, ω̇ = φ̈ and ω̈ = φ⃛ hold exactly.
     """
     phi, phid, phidd, phiddd = x[:, 3:], xd[:, 3:], xdd[:, 3:], xddd[:, 3:]
-    R = exp_so3(phi) @ R0
+    R = fused.rotations(phi, R0)
     if collinear:  # φ, φ̇, φ̈, φ⃛ along one axis: J_l φ̇ = φ̇ and J̇_l φ̇ = 0 exactly
         return x[:, :3], R, xd, xdd, xddd
 
@@ -241,9 +248,7 @@ def plan_ptp(
     scaling can keep a limit (e.g. a static force), :class:`PlanningFailedError` on a
     ruckig failure.
     """
-    require_reachable(
-        inverse_kinematics(robot, np.array(target.position), target.rotation), what="target"
-    )
+    require_reachable(fused.reach(robot, np.array(target.position), target.rotation), what="target")
     try:
         return _plan_to(robot, start, target, speed, dt, model)
     except LimitViolationError:

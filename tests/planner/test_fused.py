@@ -111,3 +111,35 @@ def test_omega_terms_match_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
     slow = gp.platform(s)
     for a, b in ((fast.d1, slow.d1), (fast.d2, slow.d2), (fast.d3, slow.d3)):
         _close(a, b, 1e-10)
+
+
+def test_compiled_helpers_match_numpy() -> None:
+    """Rotations, the limit maxima and ruckig's piecewise cubics, compiled and in numpy."""
+    from control.screws import exp_so3
+    from planner.limits import evaluate_limits
+    from planner.ptp import _sample
+
+    rng = np.random.default_rng(8)
+    phi = np.concatenate([rng.normal(0, 1.0, (500, 3)), rng.normal(0, 1e-4, (500, 3))])
+    R0 = matrix_from_rpy(np.array([[0.1, -0.2, 0.3]]))[0]
+    _close(fused.rotations(phi, R0), exp_so3(phi) @ R0, 1e-14)
+    P, R, tw, ac, jk = _motion(800, 9, 1.0)
+    m = fused.map_samples(ROBOT, P, R, tw, ac, jk)
+    fast = evaluate_limits(ROBOT, m.ik, m.qd, m.qdd, m.qddd, m.tau, tw, ac, jk)
+    avail = fused.available
+    try:
+        fused.available = lambda: False  # type: ignore[assignment]
+        slow = evaluate_limits(ROBOT, m.ik, m.qd, m.qdd, m.qddd, m.tau, tw, ac, jk)
+        from planner.ptp import MotionLimits, _solve
+
+        x0, xt = np.zeros(6), np.array([0.02, -0.01, 0.03, 0.05, -0.02, 0.01])
+        rk = _solve(x0, x0, x0, xt, MotionLimits.of(ROBOT), 1e-3, False)
+        t = np.arange(round(rk.duration / 1e-3) + 3) * 1e-3  # past the end: at rest
+        slow_c = _sample(rk, t)
+    finally:
+        fused.available = avail  # type: ignore[assignment]
+    assert fast.worst_sample == slow.worst_sample
+    for k, v in slow.ratios.items():
+        assert fast.ratios[k] == pytest.approx(v, rel=1e-14)
+    for a, b in zip(_sample(rk, t), slow_c, strict=True):
+        _close(a, b, 1e-13)
