@@ -15,7 +15,11 @@
    ŵ_ref · w ∈ [−B, B]; all of it is exact at the reference, so a fixed point meets the
    true constraints at its points. Speeds are exactly linear: σ ≤ cap·T. The objective
    minimizes T plus a proximal term on the shape; a trust region accepts or rejects the
-   steps (:func:`_sqp`). The constraints hold at the nodes, the interval midpoints and
+   steps (:func:`_sqp`). Every iterate also gives a feasible profile at once: its own
+   shape, slowed by the time scaling that makes its true constraints hold at the points
+   (:func:`_fitted`). The SQP stops when that fitted duration falls by less than
+   ``_GAIN`` in a step (each step costs one QP; the last per mille of duration cost the
+   old fixed point most of its QPs), or at its fixed point, whichever comes first. The constraints hold at the nodes, the interval midpoints and
    where the profile crosses a knot of the spline (x''' jumps there); the jerk, one-sided
    at a node, at both ends of every interval as well, and from both sides of a knot.
 3. The duration is rounded up to a multiple of the sampling period (a slowing
@@ -42,9 +46,10 @@ Index = NDArray[np.intp]
 _KEEP = 0.3  # a slider channel below this share of its bound everywhere is left out of the QP
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
 _STEP = 0.02  # [s] target QP time step
-_NODES = (40, 160)  # fewest and most QP intervals
-_EPS_QP = 1e-4  # OSQP's tolerance (the rows are in units of their bound)
+_NODES = (40, 100)  # fewest and most QP intervals
+_EPS_QP = 3e-4  # OSQP's tolerance (the rows are in units of their bound)
 _MAX_ADMM = 1000  # per warm solve; four times that for a cold one
+_RHO = 0.1  # OSQP's first step size (adaptive after); fewer ADMM iterations here than 1.0
 _INEXACT = ("maximum iterations reached", "solved inaccurate")
 _W_SPEED = 0.1  # weight of σ against α in the proximal term
 _W_PROX = 10.0  # proximal weight on the shape (α, σ), against 1 on T
@@ -58,6 +63,8 @@ _REJECT = 0.02  # a step whose worst constraint grows by more is rejected
 _MIN_TRUST = 1e-3
 _STRETCH = 1.1  # slowing of a reference the QP finds no feasible neighbour of
 _MAX_STRETCH = 10
+_PATIENCE = 1  # SQP steps over which ...
+_GAIN = 5e-3  # ... the fitted duration must fall by this much (relative) to go on
 
 
 def planning_factors(b: dict[str, float]) -> dict[str, float]:
@@ -484,7 +491,7 @@ class TimeQP:
             solver = self._solver = osqp.OSQP()
             solver.setup(
                 sp.diags(w, format="csc"), q, A, l_, u_, verbose=False, eps_abs=_EPS_QP,
-                eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM, rho=1.0,
+                eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM, rho=_RHO,
                 adaptive_rho_interval=25,
             )  # fmt: skip
             solver.warm_start(x=z_ref)
@@ -587,6 +594,21 @@ def _worst(lin: _Linearized, T: float) -> tuple[float, Array, Array]:
     return max(rv, float(ra.max()), float(rj.max())), ra, rj
 
 
+def _fitted(lin: _Linearized, T: float) -> float:
+    """The shortest duration T' ≥ T at which the reference of ``lin`` keeps every
+    constraint at its points when slowed to it (a time scaling of the same shape: speeds
+    scale as 1/T, accelerations' dynamic part as 1/T², jerks as 1/T³; gravity stays), or
+    inf where a few such steps do not get there."""
+    k = 1.0
+    for _ in range(6):
+        rv, ra, rj = lin.ratios(T * k)
+        step = max(rv, float(ra.max()) ** 0.5, float(rj.max()) ** (1.0 / 3.0))
+        if step <= 1.0:
+            return T * k
+        k *= step * (1.0 + 1e-9)
+    return float("inf")
+
+
 def _sqp(
     qp: TimeQP,
     terms_at: TermsAt,
@@ -610,6 +632,14 @@ def _sqp(
     trust = trust0
     best: tuple[tuple[float, float], float, tuple[Array, Array, Array]] | None = None
     settled = strikes = stretches = 0
+    # The shortest iterate once slowed until it fits (_fitted), and how that went down.
+    fit = (_fitted(lin, T), nodes)
+    fits = [fit[0]]
+
+    def done() -> tuple[float, tuple[Array, Array, Array]]:
+        if best is not None and best[0][0] == 0.0 and best[1] <= fit[0]:
+            return best[1], best[2]
+        return fit
 
     def keep() -> None:
         # The best iterate so far: the shortest within the limits at its points, else the
@@ -666,6 +696,15 @@ def _sqp(
             worst > slack and worst - worst_c > 0.1 * (worst - 1.0)
         )
         nodes, T, lin, worst, ra, rj = cand, T_c, lin_c, worst_c, ra_c, rj_c
+        T_fit = _fitted(lin, T)
+        if T_fit < fit[0]:
+            fit = (T_fit, nodes)
+        fits.append(fit[0])
+        # Diminishing returns: the last _PATIENCE steps took less than _GAIN off the
+        # duration the iterates fit in; the fitted one keeps every constraint at its points.
+        if len(fits) > _PATIENCE and fits[-1 - _PATIENCE] - fits[-1] < _GAIN * fits[-1]:
+            keep()
+            return done()
         if bad:
             trust = _resized(trust, 0.5, trust0)
         elif good:
@@ -677,8 +716,8 @@ def _sqp(
         if settled >= 2 and (worst <= slack or (settled >= 3 and worst <= _STALL)):
             return T, nodes
     keep()
-    if best is not None:  # not settled: the best iterate
-        return best[1], best[2]
+    if np.isfinite(fit[0]) or best is not None:  # not settled: the best iterate
+        return done()
     raise PlanningFailedError(
         f"the jerk-limited speed SQP did not converge in {_MAX_SQP} iterations (worst "
         f"constraint at {worst:.4f} of its bound)",
