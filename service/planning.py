@@ -8,19 +8,37 @@ lookahead). Here each :class:`PlannerProcess` is one worker process, started wit
 ``spawn`` (the service's zenoh threads must not be forked), at a lower priority than the
 service; the service sends it a validated request and a start state and gets back the
 trajectory, or the planner's typed error (both pickle).
+
+Checks (:meth:`PlannerProcess.summary`) come from any number of clients at once and must
+not wait behind a queue of seconds. Three things keep their replies quick:
+
+- identical checks share one plan: a check of a request (its tag aside) from a start
+  state that is being planned waits for that plan, and a finished one is answered from a
+  small LRU cache of outcomes, summaries and the planner's typed errors alike (a plan is
+  a pure function of the request and the start state);
+- the queue is bounded by its expected wait: a check that would wait longer than
+  ``max_wait`` behind the ones already queued (their number times the recent planning
+  time) is refused at once with :class:`~control.errors.PlanningFailedError`, status
+  ``"busy"``, and nothing is planned;
+- motions (:meth:`PlannerProcess.plan`) are never cached nor refused.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
+import pickle
+import threading
+import time
+from collections import OrderedDict
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
 
-from control.errors import PlanningFailedError
+from control.errors import PlanningFailedError, PrrsError
 from control.robot import Robot
 from planner.plan import plan
 from planner.request import MotionRequest, parse_request
@@ -54,8 +72,29 @@ def _plan(request: MotionRequest, start: PlatformState) -> Trajectory:
     return dataclasses.replace(traj, ik=None)
 
 
-def _summary(request: MotionRequest, start: PlatformState) -> dict[str, object]:
-    return _plan(request, start).summary()
+def _summary(request: MotionRequest, start: PlatformState) -> tuple[dict[str, object], float]:
+    """The plan's summary and how long planning took [s] (the queue's wait estimate)."""
+    t0 = time.perf_counter()
+    out = _plan(request, start).summary()
+    return out, time.perf_counter() - t0
+
+
+def check_key(request: MotionRequest, start: PlatformState) -> bytes:
+    """What a check's outcome depends on: the request without its tag (echoed by the
+    caller, not planned) and the exact start state."""
+    body = request.to_dict()
+    body.pop("tag", None)
+    state = (start.position, start.rotation, start.twist, start.accel)
+    return json.dumps(body, sort_keys=True).encode() + b"".join(
+        np.ascontiguousarray(x, dtype=float).tobytes() for x in state
+    )
+
+
+def admit(queued: int, estimate: float, max_wait: float) -> bool:
+    """Whether a new check may queue behind ``queued`` others, each expected to take
+    ``estimate`` seconds, and still be planned within ``max_wait`` of now (an empty
+    queue always admits)."""
+    return queued == 0 or queued * estimate <= max_wait
 
 
 def _ready() -> bool:
@@ -66,9 +105,25 @@ class PlannerProcess:
     """One planning worker process (see the module docstring); :meth:`plan` blocks the
     calling thread only, with the interpreter lock released while it waits."""
 
-    def __init__(self, robot: Robot, *, dt: float, model: str, nice: int = 0) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        dt: float,
+        model: str,
+        nice: int = 0,
+        max_wait: float = 0.15,
+        cache_size: int = 256,
+    ) -> None:
         self._args = (robot, dt, model, nice)
         self._pool = self._start()
+        self.max_wait = max_wait  # [s] longest expected queueing of a check
+        self._cache_size = cache_size
+        self._lock = threading.RLock()  # a restart may happen with it held
+        self._cache: OrderedDict[bytes, tuple[bool, Any]] = OrderedDict()
+        self._inflight: dict[bytes, Future[Any]] = {}
+        self._estimate = 0.02  # [s] recent planning time of a check (moving average)
+        self.hits = self.shared = self.planned = self.refused = 0
 
     def _start(self) -> ProcessPoolExecutor:
         pool = ProcessPoolExecutor(
@@ -89,20 +144,94 @@ class PlannerProcess:
 
     def summary(self, request: MotionRequest, start: PlatformState) -> dict[str, object]:
         """Only :meth:`Trajectory.summary` of the plan (a check): a few hundred bytes back
-        instead of the whole trajectory (about 0.6 kB per sample)."""
-        result: dict[str, object] = self._call(_summary, request, start)
-        return result
+        instead of the whole trajectory (about 0.6 kB per sample). Identical checks share
+        one plan and its cached outcome; a check that would queue for longer than
+        ``max_wait`` is refused (module docstring)."""
+        key = check_key(request, start)
+        with self._lock:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+                self.hits += 1
+                return _replay(hit)
+            fut = self._inflight.get(key)
+            if fut is not None:
+                self.shared += 1
+            else:
+                queued = len(self._inflight)
+                if not admit(queued, self._estimate, self.max_wait):
+                    self.refused += 1
+                    raise PlanningFailedError(
+                        f"the check planner is busy: {queued} checks queued, about "
+                        f"{1e3 * queued * self._estimate:.0f} ms of planning; nothing was "
+                        "planned, retry later",
+                        status="busy",
+                        queued=queued,
+                    )
+                fut = self._submit(_summary, request, start)
+                self._inflight[key] = fut
+                self.planned += 1
+                fut.add_done_callback(self._settler(key))
+        summary, _ = self._result(fut)
+        return dict(summary)
 
-    def _call(self, fn: Any, *args: Any) -> Any:
+    def _settler(self, key: bytes) -> Any:
+        def settle(fut: Future[Any]) -> None:
+            self._settle(key, fut)
+
+        return settle
+
+    def _settle(self, key: bytes, fut: Future[Any]) -> None:
+        """A check's plan is done: out of the queue, into the cache (unless the worker
+        died: that is no outcome of the request)."""
+        with self._lock:
+            self._inflight.pop(key, None)
+            exc = fut.exception()
+            if exc is None:
+                summary, seconds = fut.result()
+                self._estimate += 0.3 * (seconds - self._estimate)
+                self._cache[key] = (True, summary)
+            elif isinstance(exc, PrrsError):
+                self._cache[key] = (False, pickle.dumps(exc))
+            else:
+                return
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+
+    def _submit(self, fn: Any, *args: Any) -> Future[Any]:
         try:
-            return self._pool.submit(fn, *args).result()
+            return self._pool.submit(fn, *args)
         except BrokenProcessPool:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = self._start()
+            self._restart(self._pool)
+            return self._pool.submit(fn, *args)
+
+    def _result(self, fut: Future[Any]) -> Any:
+        pool = self._pool
+        try:
+            return fut.result()
+        except BrokenProcessPool:
+            self._restart(pool)
             raise PlanningFailedError(
                 "the planning process died while planning this request; it was restarted "
                 "and nothing was scheduled"
             ) from None
 
+    def _restart(self, broken: ProcessPoolExecutor) -> None:
+        with self._lock:
+            if self._pool is broken:  # once, whichever waiting thread gets here first
+                broken.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._start()
+
+    def _call(self, fn: Any, *args: Any) -> Any:
+        return self._result(self._submit(fn, *args))
+
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _replay(hit: tuple[bool, Any]) -> dict[str, object]:
+    """A cached outcome: a copy of the summary, or a fresh copy of the error raised."""
+    ok, value = hit
+    if ok:
+        return dict(value)
+    raise pickle.loads(value)
