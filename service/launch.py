@@ -27,10 +27,17 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from control.errors import PrrsError
 from service.client import Client
 from service.network import make_config
 from service.protocol import keys
 from service.realtime import die_with_parent
+
+
+class StackFailedError(PrrsError):
+    """A process of the stack died while it started."""
+
+    code = "stack_failed"
 
 
 def _wait_listening(endpoint: str, timeout: float = 60.0) -> None:
@@ -150,6 +157,7 @@ class LocalStack:
             stdout=log,
             stderr=subprocess.STDOUT,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            start_new_session=True,  # Ctrl-C reaches the launcher, which stops them in order
         )
 
     def _id(self, which: str) -> list[str]:
@@ -163,6 +171,13 @@ class LocalStack:
     def wait_ready(self, timeout: float = 30.0) -> dict[str, Any]:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            dead = [w for w, p in self.procs.items() if p.poll() is not None]
+            if dead:  # no use waiting for a process that is gone: say which, at once
+                raise StackFailedError(
+                    f"{', '.join(dead)} exited with status "
+                    f"{', '.join(str(self.procs[w].returncode) for w in dead)} while the "
+                    f"stack started; logs in {self.tmp}"
+                )
             try:
                 s = self.client.status()
                 if s.get("pose") is not None and s.get("q_cmd") is not None:

@@ -1,0 +1,138 @@
+"""The simulated clock: a script gives bit-identical feedback on every run, a stalled
+service changes nothing, and bad scripts are refused before anything starts. Real
+processes (`prrs run`), no mocks."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from control import load_robot
+from control.errors import InvalidRequestError
+from service.runner import SimRun, run_script
+from service.script import parse_script
+
+ROBOT = load_robot()
+HOME = list(ROBOT.home.position)
+
+
+def _at(dy: float, dz: float = 0.0) -> dict[str, Any]:
+    return {"position": [HOME[0], HOME[1] + dy, HOME[2] + dz]}
+
+
+#: A retarget mid-move, a path, a stop mid-move and a return.
+SCRIPT = {
+    "steps": [
+        {"request": {"kind": "ptp", "target": _at(0.10), "tag": "out"}},
+        {"request": {"kind": "ptp", "target": _at(-0.08), "tag": "retarget"}, "after": 0.25},
+        {"request": {"kind": "path", "waypoints": [_at(-0.08), _at(0.0, 0.03), _at(0.05)]}},
+        {"request": {"kind": "ptp", "target": _at(0.12), "tag": "to be stopped"}},
+        {"stop": {}, "after": 0.2},
+        {"request": {"kind": "ptp", "target": _at(0.0), "tag": "home"}},
+    ]
+}
+
+
+def _prrs_run(tmp: Path, script: dict[str, Any] | str) -> tuple[int, dict[str, Any] | str]:
+    path = tmp / "script.json"
+    path.write_text(script if isinstance(script, str) else json.dumps(script))
+    out = subprocess.run([sys.executable, "-m", "service.cli", "run", str(path), "--json"],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    try:
+        return out.returncode, json.loads(out.stdout)
+    except json.JSONDecodeError:
+        return out.returncode, out.stdout + out.stderr
+
+
+def test_a_script_gives_the_same_feedback_hash_every_run(tmp_path: Path) -> None:
+    """`prrs run --json` twice: every step as expected, exit 0, and the same SHA-256 of the
+    drives' feedback stream (t, q, q̇ as float64) both times."""
+    reports = []
+    for k in range(2):
+        (tmp_path / str(k)).mkdir()
+        code, report = _prrs_run(tmp_path / str(k), SCRIPT)
+        assert code == 0, report
+        assert isinstance(report, dict)
+        reports.append(report)
+    a, b = reports
+    outcomes = [m["outcome"] for m in a["motions"]]
+    assert outcomes == ["replaced", "finished", "finished", "stopped", "finished", "finished"]
+    assert a["ok"] and a["clock"] == "sim" and a["sim_time"] > 2.0
+    assert a["feedback_sha256"] == b["feedback_sha256"]
+    assert [m["duration"] for m in a["motions"]] == [m["duration"] for m in b["motions"]]
+    home = a["motions"][-1]
+    assert home["final_position_error"] < 1e-5 and home["max_following_error"] < 1e-4
+
+
+def test_a_service_stalled_for_2_s_mid_motion_changes_nothing(tmp_path: Path) -> None:
+    """SIGSTOP of the service for 2 s mid-motion: simulated time waits for it, no fault,
+    and the feedback hash equals an undisturbed run's."""
+    steps = parse_script(SCRIPT)
+    digests = []
+    for stall in (False, True):
+        with SimRun(tmp_path / f"stall{stall}") as run:
+            if stall:
+                proc = run.stack.procs["serve"]
+
+                def freeze(p: subprocess.Popen[bytes] = proc) -> None:
+                    time.sleep(0.3)  # the first motion is running by then
+                    p.send_signal(signal.SIGSTOP)
+                    time.sleep(2.0)
+                    p.send_signal(signal.SIGCONT)
+
+                th = threading.Thread(target=freeze)
+                th.start()
+            report = run_script(run, steps, ROBOT)
+            if stall:
+                th.join()
+            assert report.ok and report.fault is None, report.to_dict()
+            digests.append(report.feedback_sha256)
+    assert digests[0] == digests[1]
+
+
+@pytest.mark.parametrize(
+    ("script", "named"),
+    [
+        ("{not json", "not valid JSON"),
+        ({"steps": [{"request": {"kind": "ptp"}, "wait": 1}]}, "step 1: unknown field"),
+        ({"steps": [{"stop": {}, "at": -1}]}, "step 1: at is negative"),
+        ({"steps": [{"stop": {}, "at": 2}, {"stop": {}, "at": 1}]}, "step 2: at 1 s is before"),
+        ({"steps": [{"request": {}, "stop": {}}]}, "step 1: expected exactly one"),
+        ({"steps": [{"stop": {}, "after": 1, "at": 1}]}, "step 1: give after or at"),
+        ({"steps": []}, "steps: expected a list of 1"),
+        ({"steps": [{"stop": {}}], "extra": 1}, "script: expected"),
+    ],
+)
+def test_a_bad_script_is_refused_before_anything_starts(
+    tmp_path: Path, script: dict[str, Any] | str, named: str
+) -> None:
+    """Bad JSON, an unknown step field, a negative or decreasing at: exit 2 with an error
+    naming the step, and no stack was started (it answers at once)."""
+    began = time.monotonic()
+    code, out = _prrs_run(tmp_path, script)
+    assert code == 2
+    assert isinstance(out, dict) and named in out["error"]["message"], out
+    assert time.monotonic() - began < 20  # far less than a stack's start-up plus a run
+    if not isinstance(script, str):
+        with pytest.raises(InvalidRequestError):
+            parse_script(script)
+
+
+def test_a_refused_request_is_reported_in_its_row_with_exit_1(tmp_path: Path) -> None:
+    """An unreachable target: the step's row says refused with the service's code, the
+    others still run, exit status 1."""
+    script = {"steps": [{"request": {"kind": "ptp", "target": {"position": [0, 0, 0.5]}}},
+                        {"request": {"kind": "ptp", "target": _at(0.02)}}]}  # fmt: skip
+    code, report = _prrs_run(tmp_path, script)
+    assert code == 1 and isinstance(report, dict)
+    first, second = report["motions"]
+    assert first["outcome"] == "refused" and first["error"]["code"] == "unreachable"
+    assert second["outcome"] == "finished" and not report["ok"]
