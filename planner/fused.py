@@ -696,3 +696,90 @@ def rotations(phi: Array, R0: Array) -> Array:
         np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(R0, dtype=float), res
     )
     return res
+
+
+def _table_kernel(
+    s: Array, knots: Array, n: NDArray[np.int64], offset: NDArray[np.int64], Y: Array,
+    herm: NDArray[np.int64], deriv: NDArray[np.int64], lin: NDArray[np.int64], out: Array,
+) -> None:  # fmt: skip
+    """Columns of the table ``Y`` at path positions s, as :meth:`planner.path.TermTable.at`:
+    segment i of the knots holds n[i] uniform intervals from row offset[i]; columns
+    ``herm`` by cubic Hermite interpolation with the derivative columns ``deriv`` (per
+    metre of s), columns ``lin`` linearly."""
+    W = len(knots)
+    for k in range(len(s)):
+        x = min(max(s[k], 0.0), knots[W - 1])
+        i = min(max(np.searchsorted(knots, x, side="right") - 1, 0), W - 2)
+        L = knots[i + 1] - knots[i]
+        pos = (x - knots[i]) / L * n[i]
+        j = min(max(int(np.floor(pos)), 0), n[i] - 1)
+        t = pos - j
+        i0 = offset[i] + j
+        i1 = i0 + 1
+        step = L / n[i]
+        t2, t3 = t * t, t * t * t
+        h00, h10 = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * step
+        h01, h11 = -2 * t3 + 3 * t2, (t3 - t2) * step
+        for c in range(len(herm)):
+            a, d = herm[c], deriv[c]
+            out[k, a] = h00 * Y[i0, a] + h10 * Y[i0, d] + h01 * Y[i1, a] + h11 * Y[i1, d]
+        for c in range(len(lin)):
+            a = lin[c]
+            out[k, a] = Y[i0, a] + t * (Y[i1, a] - Y[i0, a])
+
+
+if _njit is not None:
+    _table_compiled = _njit(_table_kernel)
+
+
+def table_at(
+    s: Array, knots: Array, n: Array, offset: Array, Y: Array, herm: Array, deriv: Array,
+    lin: Array,
+) -> Array:  # fmt: skip
+    """(M, columns of Y) interpolated at s (see :func:`_table_kernel`), compiled."""
+    out = np.empty((len(s), Y.shape[1]))
+    ints = (np.ascontiguousarray(x, dtype=np.int64) for x in (n, offset, herm, deriv, lin))
+    n_, off_, herm_, deriv_, lin_ = ints
+    _table_compiled(
+        np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(knots, dtype=float), n_,
+        off_, Y, herm_, deriv_, lin_, out,
+    )  # fmt: skip
+    return out
+
+
+def _crossings_kernel(s: Array, v: Array, a: Array, h: float, targets: Array, out: Array) -> None:
+    """Times at which the piecewise-cubic s(t) of the nodes (s, v, a) on t_k = k h reaches
+    each target, as :func:`planner.retime._crossings`: 20 bisections on the monotone
+    cubic of its interval, then two Newton steps."""
+    K = len(s) - 1
+    for m in range(len(targets)):
+        g = targets[m]
+        k = min(max(np.searchsorted(s, g, side="left") - 1, 0), K - 1)
+        j = (a[k + 1] - a[k]) / h
+        lo, hi = 0.0, h
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            if s[k] + mid * (v[k] + mid * (a[k] / 2 + mid * j / 6)) < g:
+                lo = mid
+            else:
+                hi = mid
+        tau = 0.5 * (lo + hi)
+        for _ in range(2):
+            sv = s[k] + tau * (v[k] + tau * (a[k] / 2 + tau * j / 6))
+            vv = v[k] + tau * (a[k] + tau * j / 2)
+            if vv > 0:
+                tau = tau - (sv - g) / vv
+            tau = min(max(tau, 0.0), h)
+        out[m] = k * h + tau
+
+
+if _njit is not None:
+    _crossings_compiled = _njit(_crossings_kernel)
+
+
+def crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> Array:
+    """Compiled :func:`planner.retime._crossings` (see :func:`_crossings_kernel`)."""
+    out = np.empty(len(targets))
+    s, v, a = (np.ascontiguousarray(x, dtype=float) for x in nodes)
+    _crossings_compiled(s, v, a, float(h), np.ascontiguousarray(targets, dtype=float), out)
+    return out

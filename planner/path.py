@@ -308,6 +308,11 @@ def _check_along(robot: Robot, path: GeometricPath) -> None:
     raise UnreachableError(f"{where} leaves the workspace: " + "; ".join(ik.why(n)), **details)
 
 
+#: Columns of TermTable's packed table: the Hermite-interpolated ones (q', q'', ω', ω''),
+#: their derivative columns, and the linearly interpolated ones (q''', forces, ω''').
+_PACKING = (np.r_[0:12, 36:42], np.r_[6:18, 39:45], np.r_[12:36, 42:45])
+
+
 class TermTable:
     """Slider and angular path derivatives and force coefficients on a grid along the path,
     interpolated in between (the translational ones come exactly from the spline at any s).
@@ -335,12 +340,24 @@ class TermTable:
         self.omega = (plat.d1[:, 3:], plat.d2[:, 3:], plat.d3[:, 3:])
         # toppra's grid: every grid position once (a knot ends one segment, starts the next).
         self.grid = np.concatenate([s[~right], path.knots[-1:]])
+        # The same table packed for the compiled interpolation: columns q', q'', q''' (18),
+        # the force coefficients (18), ω', ω'', ω''' (9).
+        T = self.terms
+        self._packed = np.ascontiguousarray(
+            np.concatenate([T.q1, T.q2, T.q3, T.force_u, T.force_x, T.force_0, *self.omega], 1)
+        )
 
     def at(self, s: Array) -> PathDerivatives:
         """Every path derivative at positions ``s`` (M,)."""
         path = self.path
         s = np.clip(np.asarray(s, dtype=float), 0.0, path.length)
         p1, p2, p3 = (path.spline(s, nu)[:, :3] for nu in (1, 2, 3))
+        if fused.available():
+            y = fused.table_at(s, path.knots, self.n, self.offset, self._packed, *_PACKING)
+            return PathDerivatives(
+                y[:, 0:6], y[:, 6:12], y[:, 12:18], y[:, 18:24], y[:, 24:30], y[:, 30:36],
+                p1, p2, p3, y[:, 36:39], y[:, 39:42], y[:, 42:45],
+            )  # fmt: skip
         seg, frac = path.segment_at(s)
         pos = frac * self.n[seg]
         j = np.clip(np.floor(pos).astype(int), 0, self.n[seg] - 1)

@@ -19,9 +19,10 @@
    shape, slowed by the time scaling that makes its true constraints hold at the points
    (:func:`_fitted`). The SQP stops when that fitted duration falls by less than
    ``_GAIN`` in a step (each step costs one QP; the last per mille of duration cost the
-   old fixed point most of its QPs), or at its fixed point, whichever comes first. The constraints hold at the nodes, the interval midpoints and
-   where the profile crosses a knot of the spline (x''' jumps there); the jerk, one-sided
-   at a node, at both ends of every interval as well, and from both sides of a knot.
+   old fixed point most of its QPs), or at its fixed point, whichever comes first. The
+   constraints hold at the nodes, the interval midpoints and where the profile crosses a
+   knot of the spline (x''' jumps there); the jerk, one-sided at a node, at both ends of
+   every interval as well, and from both sides of a knot.
 3. The duration is rounded up to a multiple of the sampling period (a slowing
    time-scaling keeps every limit), and the jerk sequence is integrated exactly from
    rest, corrected by the minimum-norm change that lands exactly at rest at s = S (a 3×3
@@ -38,6 +39,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from control.errors import PlanningFailedError
+from planner import fused
 from planner.toppra_profile import PathDerivatives, TermsAt, ToppraProfile, speed_cap
 
 Array = NDArray[np.float64]
@@ -293,6 +295,8 @@ def _crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> A
     K = len(s) - 1
     if targets.size == 0:
         return np.zeros(0)
+    if fused.available():  # the same, compiled
+        return fused.crossings(nodes, h, targets)
     k = np.clip(np.searchsorted(s, targets, side="left") - 1, 0, K - 1)
     j = np.diff(a)[k] / h
 
@@ -488,7 +492,7 @@ class TimeQP:
         solver = self._solver
         if new or solver is None:
             A.data = Ax
-            solver = self._solver = osqp.OSQP()
+            solver = self._solver = osqp.OSQP(algebra="builtin")  # no search for others
             solver.setup(
                 sp.diags(w, format="csc"), q, A, l_, u_, verbose=False, eps_abs=_EPS_QP,
                 eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM, rho=_RHO,

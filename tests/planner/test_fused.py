@@ -143,3 +143,41 @@ def test_compiled_helpers_match_numpy() -> None:
         assert fast.ratios[k] == pytest.approx(v, rel=1e-14)
     for a, b in zip(_sample(rk, t), slow_c, strict=True):
         _close(a, b, 1e-13)
+
+
+def test_term_table_interpolation_matches_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """TermTable.at compiled equals its numpy interpolation, ends and knots included."""
+    from planner import path as path_mod
+    from planner.path import TermTable, build_path
+
+    rng = np.random.default_rng(10)
+    x = HOME + np.column_stack(
+        [rng.uniform(-0.03, 0.03, (5, 3)), rng.uniform(-0.087, 0.087, (5, 3))]
+    )
+    gp = build_path(ROBOT, [Pose.from_array(v) for v in x])
+    table = TermTable(ROBOT, gp, "complete")
+    s = np.concatenate([np.linspace(-0.01, gp.length + 0.01, 3001), gp.knots, table.s])
+    fast = table.at(s)
+    monkeypatch.setattr(path_mod.fused, "available", lambda: False)
+    slow = table.at(s)
+    for name in ("q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3"):
+        _close(getattr(fast, name), getattr(slow, name), 1e-12)
+
+
+def test_crossings_match_numpy() -> None:
+    """The times a jerk-limited profile reaches given path positions, compiled and numpy."""
+    from planner import retime
+    from planner.retime import SpeedProfile
+
+    rng = np.random.default_rng(11)
+    prof = SpeedProfile.from_jerk(0.02, rng.normal(0.0, 50.0, 60) + 5.0, 0.3)
+    nodes = (prof.s, prof.sd, prof.sdd)
+    targets = np.sort(rng.uniform(0.0, float(prof.s.max()), 200))
+    fast = retime._crossings(nodes, prof.h, targets)
+    avail = fused.available
+    try:
+        fused.available = lambda: False  # type: ignore[assignment]
+        slow = retime._crossings(nodes, prof.h, targets)
+    finally:
+        fused.available = avail  # type: ignore[assignment]
+    _close(fast, slow, 1e-12)
