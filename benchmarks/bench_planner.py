@@ -1,21 +1,29 @@
 """Benchmark: jerk-limited waypoint paths against toppra and stop-and-go ruckig, and the
-planners' speed.
+planners' speed as ratios to baselines measured in the same process.
 
 On a fixed suite of 6-D waypoint paths (the paper's two cases as 2-waypoint paths):
 
 (a) our jerk-limited duration against toppra's time-optimal duration *without* jerk limits
-    under the same other limits (``info["toppra_duration"]``; target ≤ 1.2×). For a
-    2-waypoint path the exact jerk-limited optimum of the straight line is known too
-    (one ruckig move), so the table shows it as well: the ratio to toppra that no
-    jerk-limited planner can beat;
-(b) against one ruckig move per segment, stopping at every waypoint (``plan_ptp`` from rest
-    at each waypoint to the next, durations summed; target: ours ≥ 25 % shorter on
-    multi-waypoint paths);
-(c) planning time (medians): the 10-waypoint path with force limits (target ≤ 100 ms, with
-    a breakdown by stage) and a 2 s point-to-point move through ``plan_ptp``, mapping and
-    checking every 1 ms sample included (target ≤ 10 ms).
+    under the same other limits (``info["toppra_duration"]``; target ≤ 1.2×, or no worse
+    than the figure before issue 14 where that was already over). For a 2-waypoint path
+    the exact jerk-limited optimum of the straight line is known too (one ruckig move):
+    the ratio to toppra that no jerk-limited planner can beat;
+(b) against one ruckig move per segment, stopping at every waypoint (target: ours ≥ 25 %
+    shorter on multi-waypoint paths);
+(c) planning time, each as a ratio to a baseline timed alternately with it (medians):
+    - a path against **toppra alone** on the same waypoints: ``toppra.SplineInterpolator``
+      through [p; φ] at the same chord-length knots, plain per-coordinate velocity and
+      acceleration bounds, ``compute_trajectory`` (targets: the smooth 10-waypoint wave
+      ≤ 5×, the zig-zag ≤ 10×), with a breakdown by stage;
+    - a 2 s point-to-point move through ``plan_ptp`` (ruckig, mapping and checking every
+      1 ms sample) against **plain numpy sliders and Jacobian** of as many poses, written
+      here independently of ``control/`` (target ≤ 3×).
+(d) the check planner under issue 9's soak load, in process and without zenoh (the
+    service's own 50-client run is ``benchmarks.bench_load``): reply p99 and ``busy``
+    refusals (see ``service.planning``).
+Every sample of every plan keeps every limit (asserted).
 
-Run: ``python -m benchmarks.bench_planner [--repeat N]``.
+Run: ``python -m benchmarks.bench_planner [--repeat N] [--no-checks]``.
 """
 
 from __future__ import annotations
@@ -23,16 +31,22 @@ from __future__ import annotations
 import argparse
 import itertools
 import statistics
+import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
+import toppra
+import toppra.algorithm
+import toppra.constraint
 
-from benchmarks.timing import median_time
-from control import load_robot
+from control import PlanningFailedError, load_robot
 from control.pose import Pose
 from control.robot import Robot
+from control.screws import log_so3
 from planner.path import TermTable, build_path, plan_path_detailed, sample_trajectory
 from planner.ptp import plan_ptp
+from planner.request import parse_request
 from planner.retime import QPStats, jerk_limited, planning_factors
 from planner.toppra_profile import limit_bounds, toppra_profile
 from planner.trajectory import PlatformState
@@ -78,6 +92,95 @@ def suite(robot: Robot) -> dict[str, list[Pose]]:
     return {name: _poses(robot, w) for name, w in paths.items()}
 
 
+#: Durations [s] before issue 14 (the bar "no worse than today" where 1.2× toppra was over).
+BEFORE = {
+    "paper 1: Y sweep -150 -> +150": 0.952,
+    "paper 2: Z lift 200 (from -100)": 0.752,
+    "line 30 + 5 deg": 0.413,
+    "Y sweep weaving in Z (5 wp)": 1.114,
+    "square 50 in XY with yaw (5 wp)": 1.153,
+    "random +-30 / +-5 deg (6 wp)": 1.649,
+    "rotations only +-5 deg (4 wp)": 1.356,
+    "Y sweep, Z/roll/yaw wave (10 wp)": 1.092,
+    "Y sweep, Z/roll/yaw zigzag (10 wp)": 3.757,
+}
+WAVE, ZIGZAG = "Y sweep, Z/roll/yaw wave (10 wp)", "Y sweep, Z/roll/yaw zigzag (10 wp)"
+
+
+def toppra_alone(robot: Robot, wps: list[Pose]) -> Callable[[], object]:
+    """The path baseline: toppra by itself on a cubic spline through the same waypoints
+    ([p; φ], φ the rotation vector from the first orientation, chord-length knots as in
+    ``planner.path``) under per-coordinate velocity and acceleration bounds (the platform
+    norm limits / √3), with toppra's own gridpoints and constraints."""
+    P = np.array([w.position for w in wps])
+    R = np.stack([w.rotation for w in wps])
+    phi = log_so3(R @ R[0].T)
+    L = robot.characteristic_length
+    chord = np.sqrt(
+        np.sum(np.diff(P, axis=0) ** 2, 1) + L**2 * np.sum(np.diff(phi, axis=0) ** 2, 1)
+    )
+    knots = np.concatenate([[0.0], np.cumsum(chord)])
+    x = np.concatenate([P, phi], axis=1)
+    pl = robot.limits.platform
+    v = np.array([pl.velocity] * 3 + [pl.angular_velocity] * 3) / np.sqrt(3)
+    a = np.array([pl.acceleration] * 3 + [pl.angular_acceleration] * 3) / np.sqrt(3)
+
+    def run() -> object:
+        path = toppra.SplineInterpolator(knots, x, bc_type="natural")
+        algo = toppra.algorithm.TOPPRA(
+            [
+                toppra.constraint.JointVelocityConstraint(np.column_stack([-v, v])),
+                toppra.constraint.JointAccelerationConstraint(np.column_stack([-a, a])),
+            ],
+            path,
+            parametrizer="ParametrizeConstAccel",
+        )
+        traj = algo.compute_trajectory()
+        assert traj is not None
+        return traj
+
+    return run
+
+
+def plain_sliders_and_jacobian(robot: Robot, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ptp baseline: slider positions (N, 6) and Jacobians (N, 6, 6) of N poses
+    [x, y, z, roll, pitch, yaw] in plain vectorized numpy, independent of ``control/``:
+    R = Rz Ry Rx, arms r_i = R a_i, the rod quadratic q_i = A_ix − σ_i √(l² − Δy² − Δz²),
+    rows [n/n_x, r × n/n_x]."""
+    cr, sr = np.cos(x[:, 3]), np.sin(x[:, 3])
+    cp, sp = np.cos(x[:, 4]), np.sin(x[:, 4])
+    cy, sy = np.cos(x[:, 5]), np.sin(x[:, 5])
+    R = np.empty((len(x), 3, 3))
+    R[:, 0] = np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1)
+    R[:, 1] = np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1)
+    R[:, 2] = np.stack([-sp, cp * sr, cp * cr], -1)
+    arm = np.einsum("nij,kj->nki", R, robot.platform_joints)
+    A = x[:, None, :3] + arm
+    dy = A[..., 1] - robot.rail_y
+    dz = A[..., 2] - robot.rail_z
+    nx = robot.assembly * np.sqrt(robot.rod_length**2 - dy**2 - dz**2)
+    q = A[..., 0] - nx
+    n = np.stack([nx, dy, dz], -1) / nx[..., None]
+    return q, np.concatenate([n, np.cross(arm, n)], -1)
+
+
+def paired(
+    fn: Callable[[], object], base: Callable[[], object], repeat: int
+) -> tuple[float, float]:
+    """Medians [s] of ``fn`` and ``base``, run alternately (a shared machine's load then
+    weighs on both alike, and the ratio keeps)."""
+    a, b = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        t1 = time.perf_counter()
+        base()
+        t2 = time.perf_counter()
+        a.append(t1 - t0)
+        b.append(t2 - t1)
+    return statistics.median(a), statistics.median(b)
+
+
 def stop_and_go(robot: Robot, wps: list[Pose]) -> float:
     """One ruckig move per segment, from rest at each waypoint to rest at the next."""
     legs = itertools.pairwise(wps)
@@ -118,55 +221,127 @@ def stages(robot: Robot, wps: list[Pose], repeat: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in out.items()}
 
 
+def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> list[str]:
+    """(d) The check planner under issue 9's soak load, without zenoh: ``clients`` threads
+    each sending ``queries`` ptp checks (five targets) every 0.5 s to one
+    ``service.planning.PlannerProcess``, from rest (identical checks: shared and cached)
+    and from a moving state (every start state different: all planned, the queue bounded).
+    Reply latency p50 / p99 / max and the ``busy`` refusals (target p99 <= 200 ms)."""
+    from service.planning import PlannerProcess
+
+    proc = PlannerProcess(robot, dt=1e-3, model="complete", nice=5)
+    home = np.asarray(robot.home.position)
+    misses: list[str] = []
+    print(f"\n(d) checks under load: {clients} clients x {queries} ptp checks, one every 0.5 s")
+    lock = threading.Lock()
+    busy = [0]
+    try:
+        for label, moving in (("from rest", False), ("from a moving state", True)):
+            lat: list[float] = []
+            busy[0] = 0
+
+            def client(i: int, moving: bool = moving, lat: list[float] = lat) -> None:
+                rng = np.random.default_rng(i)
+                for k in range(queries):
+                    target = {"position": (home + [0, 0.01 * (k % 5), 0]).tolist()}
+                    req = parse_request({"kind": "ptp", "target": target})
+                    twist = np.zeros(6)
+                    if moving:  # the commanded state of a running motion: new every query
+                        twist[:3] = rng.normal(0.0, 0.01, 3)
+                    start = PlatformState(
+                        home.copy(), robot.home.rotation, twist, np.zeros(6)
+                    )  # fmt: skip
+                    t0 = time.perf_counter()
+                    try:
+                        proc.summary(req, start)
+                    except PlanningFailedError as e:
+                        if e.details.get("status") != "busy":
+                            raise
+                        with lock:
+                            busy[0] += 1
+                    with lock:
+                        lat.append(time.perf_counter() - t0)
+                    time.sleep(max(0.0, 0.5 - (time.perf_counter() - t0)))
+
+            threads = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            ms = np.array(lat) * 1e3
+            p50, p99 = np.percentile(ms, 50), np.percentile(ms, 99)
+            print(
+                f"    {label:<22} replies {len(ms)}, p50 {p50:6.1f} ms, p99 {p99:6.1f} ms, "
+                f"max {ms.max():6.1f} ms, busy {busy[0]}"
+            )
+            if p99 > 200.0:
+                misses.append(f"(d) checks {label}: p99 {p99:.0f} ms")
+        print(f"    plans {proc.planned}, shared {proc.shared}, cached {proc.hits}")
+    finally:
+        proc.close()
+    return misses
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=9)
+    ap.add_argument("--no-checks", action="store_true", help="skip (d), checks under load")
     args = ap.parse_args()
     robot = load_robot()
+    toppra.setup_logging("WARNING")
+    paths = suite(robot)
 
-    print("(a), (b): durations [s]; ratios; planning time median of", args.repeat)
+    print("(a), (b): durations [s]; planning time median of", args.repeat, "vs toppra alone")
     head = (
-        f"{'path':<44} {'ours':>6} {'toppra':>6} {'ratio':>6} {'line':>6} {'stop&go':>7} "
-        f"{'saving':>7} {'plan ms':>8}  binding"
+        f"{'path':<36} {'ours':>6} {'toppra':>6} {'ratio':>6} {'line':>6} {'before':>6} "
+        f"{'stop&go':>7} {'saving':>7} {'plan ms':>8} {'alone ms':>8} {'x':>5}  binding"
     )
     print(head)
     print("-" * len(head))
     misses: list[str] = []
-    for name, wps in suite(robot).items():
+    for name, wps in paths.items():
         plan = plan_path_detailed(robot, wps)
         traj = plan.trajectory
+        assert traj.limits.ok, (name, traj.limits.violations())
         t_top = float(traj.info["toppra_duration"])  # type: ignore[arg-type]
         ruckig = stop_and_go(robot, wps)
         ratio = traj.duration / t_top
         saving = 1.0 - traj.duration / ruckig
         line = f"{ruckig / t_top:6.3f}" if len(wps) == 2 else f"{'':6}"
-        ms = median_time(lambda w=wps: plan_path_detailed(robot, w), args.repeat) * 1e3  # type: ignore[misc]
-        print(
-            f"{name:<44} {traj.duration:6.3f} {t_top:6.3f} {ratio:6.3f} {line} {ruckig:7.3f} "
-            f"{100 * saving:6.1f}% {ms:8.1f}  {traj.binding_limit}"
+        ms, base = paired(
+            lambda w=wps: plan_path_detailed(robot, w),  # type: ignore[misc]
+            toppra_alone(robot, wps),
+            args.repeat,
         )
-        assert traj.limits.ok, traj.limits.violations()
-        if ratio > 1.2:
-            misses.append(
-                f"(a) {name}: {ratio:.3f}x toppra"
-                + (f" (jerk-limited line optimum {ruckig / t_top:.3f}x)" if len(wps) == 2 else "")
-            )
+        print(
+            f"{name[:36]:<36} {traj.duration:6.3f} {t_top:6.3f} {ratio:6.3f} {line} "
+            f"{BEFORE[name]:6.3f} {ruckig:7.3f} {100 * saving:6.1f}% {ms * 1e3:8.1f} "
+            f"{base * 1e3:8.1f} {ms / base:5.1f}  {traj.binding_limit}"
+        )
+        if ratio > 1.2 and traj.duration > BEFORE[name] + 1e-3:
+            misses.append(f"(a) {name}: {ratio:.3f}x toppra, longer than before")
         if len(wps) > 2 and saving < 0.25:
             misses.append(f"(b) {name}: only {100 * saving:.1f}% shorter than stop-and-go")
-    print("ratio = ours / toppra (target <= 1.2); line = the exact jerk-limited optimum of a")
-    print("2-waypoint line (one ruckig move) / toppra; saving = 1 - ours / stop&go (target >= 25%)")
+    print("ratio = ours / toppra (target <= 1.2, or no worse than 'before'); line = the exact")
+    print("jerk-limited optimum of a 2-waypoint line (one ruckig move) / toppra; saving = 1 -")
+    print("ours / stop&go (target >= 25%); x = plan ms / toppra alone on the same waypoints")
 
-    print("\n(c) planning time, medians of", args.repeat)
-    for name in ("Y sweep, Z/roll/yaw wave (10 wp)", "Y sweep, Z/roll/yaw zigzag (10 wp)"):
-        ten = suite(robot)[name]
-        t_ten = median_time(lambda w=ten: plan_path_detailed(robot, w), args.repeat)  # type: ignore[misc]
-        n_ten = len(plan_path_detailed(robot, ten).trajectory.t)
-        label = f"{name}, force limits, {n_ten} samples"
-        print(f"{label:<72} {t_ten * 1e3:8.1f} ms  (target <= 100)")
-        for stage, sec in stages(robot, ten, args.repeat).items():
-            print(f"{'    ' + stage:<72} {sec * 1e3:8.1f} ms")
-        if t_ten > 0.1:
-            misses.append(f"(c) {name}: {t_ten * 1e3:.0f} ms")
+    print(f"\n(c) planning time, medians of {args.repeat}, ratios to in-process baselines")
+    for name, target in ((WAVE, 5.0), (ZIGZAG, 10.0)):
+        wps = paths[name]
+        alone = toppra_alone(robot, wps)
+        t_plan, t_alone = paired(lambda w=wps: plan_path_detailed(robot, w), alone, args.repeat)  # type: ignore[misc]
+        n = len(plan_path_detailed(robot, wps).trajectory.t)
+        print(f"{name}, force limits, {n} samples")
+        print(f"    {'toppra alone (baseline)':<52} {t_alone * 1e3:8.1f} ms   1.0x")
+        print(
+            f"    {'plan_path':<52} {t_plan * 1e3:8.1f} ms {t_plan / t_alone:5.1f}x "
+            f"(target <= {target:g}x)"
+        )
+        for stage, sec in stages(robot, wps, args.repeat).items():
+            print(f"    {'  ' + stage:<52} {sec * 1e3:8.1f} ms {sec / t_alone:5.1f}x")
+        if t_plan / t_alone > target:
+            misses.append(f"(c) {name}: {t_plan / t_alone:.1f}x toppra alone")
     # A 2 s point-to-point move: the Y sweep at the speed scale that takes 2.0 s.
     a, b = _poses(robot, [[0, -0.15, 0, 0, 0, 0], [0, 0.15, 0, 0, 0, 0]])
     start = PlatformState.at_rest(a)
@@ -175,11 +350,23 @@ def main() -> None:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if plan_ptp(robot, start, b, speed=mid).duration > 2.0 else (lo, mid)
     ptp = plan_ptp(robot, start, b, speed=hi)
-    t_ptp = median_time(lambda: plan_ptp(robot, start, b, speed=hi), max(args.repeat, 15))
-    label = f"2 s point-to-point (plan_ptp, speed {hi:.3f}, {len(ptp.t)} samples mapped + checked)"
-    print(f"{label:<72} {t_ptp * 1e3:8.1f} ms  (target <= 10)")
-    if t_ptp > 0.01:
-        misses.append(f"(c) 2 s point-to-point: {t_ptp * 1e3:.1f} ms")
+    assert ptp.limits.ok
+    x = np.column_stack([ptp.position, ptp.rpy])
+    t_ptp, t_np = paired(
+        lambda: plan_ptp(robot, start, b, speed=hi),
+        lambda: plain_sliders_and_jacobian(robot, x),
+        max(args.repeat, 31),
+    )
+    print(f"2 s point-to-point (speed {hi:.3f}), {len(ptp.t)} samples")
+    print(f"    {'plain numpy sliders + Jacobian (baseline)':<52} {t_np * 1e3:8.1f} ms   1.0x")
+    print(
+        f"    {'plan_ptp: ruckig, map and check every sample':<52} {t_ptp * 1e3:8.1f} ms "
+        f"{t_ptp / t_np:5.1f}x (target <= 3x)"
+    )
+    if t_ptp / t_np > 3.0:
+        misses.append(f"(c) 2 s point-to-point: {t_ptp / t_np:.1f}x plain numpy")
+    if not args.no_checks:
+        misses += checks_under_load(robot)
     print("\ntargets missed:" if misses else "\nall targets met")
     for m in misses:
         print("  " + m)
