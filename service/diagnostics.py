@@ -82,6 +82,7 @@ import argparse
 import ctypes
 import json
 import logging
+import math
 import os
 import pickle
 import signal
@@ -265,11 +266,12 @@ class Recorder:
         self._origin = float(now() if origin is None else origin)
 
     def _service_now(self) -> float:
+        """The service clock now; NaN before it is known (no set_clock, no state yet)."""
         if self._clock is not None:
             return self._clock()
         latest = self._state_clock
         if latest is None:
-            return time.monotonic()  # the service clock in wall mode
+            return math.nan
         return latest[0] + (time.monotonic() - latest[2])
 
     # ---- the observer (control threads) ------------------------------------------------
@@ -363,6 +365,7 @@ class Recorder:
 
     def _tick(self, send: bool, final: bool = False) -> None:
         cpu0, wall0, start = time.thread_time(), time.monotonic(), self._service_now()
+        unix = time.time()
         latest = self._state_clock
         if latest is not None:
             if not self._anchors or latest[0] > self._anchors[-1][0]:
@@ -384,7 +387,7 @@ class Recorder:
         cpu = time.thread_time() - cpu0
         if send:
             try:
-                self._send(final, start, wall0, self._cpu_batch + cpu)
+                self._send(final, start, wall0, self._cpu_batch + cpu, unix)
             except Exception:
                 log.exception("diagnostics could not send a batch")
             cpu = time.thread_time() - cpu0
@@ -468,7 +471,7 @@ class Recorder:
 
     # ---- sending (the recorder's thread) ---------------------------------------------
 
-    def _send(self, final: bool, start: float, wall0: float, cpu: float) -> None:
+    def _send(self, final: bool, start: float, wall0: float, cpu: float, unix: float) -> None:
         lists, self._lists = self._lists, {}
         if self._origin is None:  # the first time seen: of a message, or now
             firsts = [v[0] for k in ("cmd.t", "fb.t", "err.t", "est.t") if (v := lists.get(k))]
@@ -476,7 +479,7 @@ class Recorder:
                 t = m["start"] if kind == "plan" else m.get("t")
                 if isinstance(t, float | int):
                     firsts.append(t)
-            self._origin = float(min(firsts, default=start))
+            self._origin = float(min(firsts, default=start if math.isfinite(start) else 0.0))
 
         def rows(name: str, width: int) -> Array:
             return np.array(lists.get(name, ()), dtype=float).reshape(-1, width)
@@ -493,6 +496,7 @@ class Recorder:
         add("sliders/qd_cmd", t, rows("cmd.qd", 6), seq)
         add("forces/tau_ff", t, rows("cmd.tau_ff", 6), seq)
         lead = rows("lead", 3)
+        lead = lead[np.isfinite(lead[:, 0])]  # sent before the service clock was known
         add("timing/lead", lead[:, 0], lead[:, 1:])
         if len(lead):
             last = np.nan if self._last_send is None else self._last_send
@@ -520,7 +524,7 @@ class Recorder:
             "now": self._now,
             "final": final,
             "dropped": self.dropped,
-            "cost": (start, time.monotonic() - wall0, cpu),
+            "cost": (start, time.monotonic() - wall0, cpu, unix),
             "origin": int(ns(self._origin)),
             "anchors": self._anchors,
         }
@@ -765,7 +769,7 @@ class Writer:
         self._write_pose_cmd(payload["final"])
         dropped = payload["dropped"]
         if dropped > self._dropped_reported:
-            self._at(self._now if np.isfinite(self._now) else payload["cost"][0])
+            self._at(self._now if np.isfinite(self._now) else self._origin * 1e-9)
             self.rec.log("events", rr.TextLog(
                 f"diagnostics dropped {dropped - self._dropped_reported} messages "
                 "(queue full)", level="WARN"))  # fmt: skip
@@ -773,9 +777,11 @@ class Writer:
         # The writer's CPU since the previous batch: rerun's native threads encode and write
         # after send_columns returns, so this batch's share shows partly in the next row.
         cpu_now = time.process_time()
-        start, wall, cpu = payload["cost"]
+        start, wall, cpu, unix = payload["cost"]
         row = [[wall, cpu, cpu_now - self._cpu]]
-        self._scalars("timing/diagnostics", ns([start]), row)
+        if math.isfinite(start):  # at its own wall time (the sim clock may stand still)
+            when = np.array([round(unix * 1e9)], dtype=np.int64).astype("datetime64[ns]")
+            self._scalars("timing/diagnostics", ns([start]), row, wall=when)
         self._cpu = cpu_now
 
     # ---- static scene ------------------------------------------------------------------
@@ -865,21 +871,29 @@ class Writer:
         wall = np.where(t > at[-1], unix[-1] + (t - at[-1]), wall)
         return np.round(wall * 1e9).astype(np.int64).astype("datetime64[ns]")
 
-    def _time_columns(self, t_ns: NDArray[np.int64]) -> list[rr.TimeColumn]:
-        """Rows at service times ``t_ns`` [ns] on both timelines."""
+    def _time_columns(
+        self, t_ns: NDArray[np.int64], wall: NDArray[np.datetime64] | None = None
+    ) -> list[rr.TimeColumn]:
+        """Rows at service times ``t_ns`` [ns] on both timelines (``wall``: when, if known
+        better than from the service clock)."""
         return [
             rr.TimeColumn(TIMELINE, duration=(t_ns - self._origin).astype("timedelta64[ns]")),
-            rr.TimeColumn(WALL_TIMELINE, timestamp=self._wall(t_ns)),
+            rr.TimeColumn(WALL_TIMELINE, timestamp=self._wall(t_ns) if wall is None else wall),
         ]
 
     def _scalars(
-        self, entity: str, t_ns: Any, values: Any, seq: NDArray[np.int64] | None = None
+        self,
+        entity: str,
+        t_ns: Any,
+        values: Any,
+        seq: NDArray[np.int64] | None = None,
+        wall: NDArray[np.datetime64] | None = None,
     ) -> None:
         """One column batch of an entity's Scalars (``values`` in rows)."""
         t_ns = np.asarray(t_ns, dtype=np.int64)
         if len(t_ns) == 0:
             return
-        indexes = self._time_columns(t_ns)
+        indexes = self._time_columns(t_ns, wall)
         if seq is not None:
             indexes.append(rr.TimeColumn(SEQ_TIMELINE, sequence=seq))
         v = np.asarray(values, dtype=float).reshape(len(t_ns), -1)

@@ -119,7 +119,9 @@ def summarize(rec: Recording) -> dict[str, Any]:
         out["drives_late_samples"] = int(rec.series("timing/late_samples").values[-1, 0])
     if "timing/diagnostics" in entities:  # what recording this cost, as shares of a core
         cost = rec.series("timing/diagnostics")
-        span = max(float(cost.t[-1] - cost.t[0]), 1e-9)
+        # Shares of wall time (on the simulated clock the service's seconds are not).
+        t = cost.t if cost.wall_ns is None else cost.wall_ns * 1e-9
+        span = max(float(t[-1] - t[0]), 1e-9)
         rows = cost.values[1:]  # the first batch carries start-up (the writer's import)
         out["diagnostics_cpu"] = {
             "service": float(rows[:, 1].sum() / span) if len(rows) else None,

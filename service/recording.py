@@ -51,6 +51,7 @@ class Series:
     t_ns: NDArray[np.int64]
     values: Any
     seq: NDArray[np.int64] | None = None  # the rows' ``cmd_seq``, where they have one
+    wall_ns: NDArray[np.int64] | None = None  # the rows' ``wall_time`` [ns since 1970, UTC]
 
     @property
     def t(self) -> NDArray[np.float64]:
@@ -75,6 +76,7 @@ class _Parts:
     row_ids: list[NDArray[Any]] = field(default_factory=list)
     t_ns: list[NDArray[np.int64]] = field(default_factory=list)
     seq: list[NDArray[np.int64]] = field(default_factory=list)
+    wall: list[NDArray[np.int64]] = field(default_factory=list)
     values: list[Any] = field(default_factory=list)
 
 
@@ -119,8 +121,12 @@ class Recording:
             return
         rows = _row_ids(rb.column(ROW_ID))
         t = rb.column(TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False)
-        if WALL_TIMELINE in names and len(t):  # the earliest row gives the origin's date
-            wall = rb.column(WALL_TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False)
+        wall = (
+            rb.column(WALL_TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False)
+            if WALL_TIMELINE in names
+            else None
+        )
+        if wall is not None and len(t):  # the earliest row gives the origin's date
             i = int(np.argmin(t))
             at = float(wall[i] - t[i]) * 1e-9
             self.started_at = at if self.started_at is None else min(self.started_at, at)
@@ -141,6 +147,8 @@ class Recording:
             parts.t_ns.append(t[present])
             if seq is not None:
                 parts.seq.append(seq[present])
+            if wall is not None:
+                parts.wall.append(wall[present])
             parts.values.append(_values(col))
 
     # ---- queries ---------------------------------------------------------------------
@@ -197,6 +205,11 @@ class Recording:
             if len(parts.seq) == len(parts.t_ns) and parts.seq
             else None
         )
+        wall = (
+            np.concatenate(parts.wall)[order]
+            if len(parts.wall) == len(parts.t_ns) and parts.wall
+            else None
+        )
         if all(isinstance(v, np.ndarray) for v in parts.values) and (
             len({v.shape[1:] for v in parts.values}) == 1
         ):
@@ -206,7 +219,7 @@ class Recording:
                 x for v in parts.values for x in (v.tolist() if isinstance(v, np.ndarray) else v)
             ]
             values = [flat[i] for i in order]
-        return Series(entity, component, t, values, seq)
+        return Series(entity, component, t, values, seq, wall)
 
     def texts(self, entity: str, component: str = "TextLog:text") -> Series:
         """A string component, one string per row."""
