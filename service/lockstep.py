@@ -156,8 +156,12 @@ class LockstepDrives:
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
             body = json.loads(raw) if raw.strip() else {}
-            if not isinstance(body, dict) or set(body) - {"until"}:
-                raise InvalidRequestError('expected {"until": T} or {"until": null}', field="body")
+            if not isinstance(body, dict) or set(body) - {"until", "wait"}:
+                raise InvalidRequestError(
+                    'expected {"until": T | null, "wait": bool} (all optional)', field="body"
+                )
+            if not isinstance(body.get("wait", False), bool):
+                raise InvalidRequestError("wait: expected true or false", field="wait")
             with self._cond:
                 if "until" in body:
                     until = body["until"]
@@ -173,9 +177,27 @@ class LockstepDrives:
                         raise InvalidRequestError("until: expected a number or null", field="until")
                     self._cond.notify_all()
                 reply = self._report()
-        except PrrsError as exc:
-            reply = error_reply(exc)
+        except (PrrsError, ValueError) as exc:
+            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
+            reply = error_reply(err)
+        else:
+            if body.get("wait") and not math.isinf(self._until):
+                # Not on zenoh's thread: it also delivers the setpoints time waits for.
+                threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
+                return
         query.reply(self.keys["sim_run"], encode(reply))
+
+    def _reply_at_budget(self, query: zenoh.Query) -> None:
+        """Reply once time has reached the budget (or after 60 s of wall time)."""
+        deadline = time.monotonic() + 60.0
+        with self._cond:
+            while self.plant.now < self._until - 1e-9 and not self._stop.is_set():
+                if not self._cond.wait(min(1.0, deadline - time.monotonic())):
+                    if time.monotonic() >= deadline:
+                        break
+            reply = self._report()
+        with query:
+            query.reply(self.keys["sim_run"], encode(reply))
 
     def _report(self) -> dict[str, Any]:
         p, R = self.plant.pose()
@@ -250,6 +272,7 @@ class LockstepDrives:
                 m = plant.measure()
                 p, R = plant.pose()
                 self._publish(m.t, m.q, m.qd, p, R)
+                self._cond.notify_all()  # for a runner waiting for its budget
                 if plant.braked and not was_braked:
                     log.warning("drives braked at t = %.3f: %s", plant.now, plant.brake_reason)
             if self.cfg.pace > 0:

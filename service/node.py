@@ -452,6 +452,9 @@ class MotionService:
         return {"ok": True, "cleared": cleared}
 
     def _status(self, body: bytes) -> dict[str, Any]:
+        if body.strip() == b'{"brief":true}':  # a runner's poll: the clock, no kinematics
+            with self._lock:
+                return {"ok": True, "t": self.now(), "clock": self.cfg.clock, "fault": self.fault}
         with self._lock:  # on the sim clock: a consistent picture between two feedbacks
             msg = self._state_message(self.now())
         return {"ok": True, **msg, "fault": self.fault}

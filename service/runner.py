@@ -92,13 +92,17 @@ class SimRun:
 
     # ---- time ------------------------------------------------------------------------
 
-    def drives(self, until: float | None = None) -> dict[str, Any]:
+    def drives(self, until: float | None = None, *, wait: bool = False) -> dict[str, Any]:
         """The drives' report (time, feedback hash, true pose); with ``until``, first set
-        the budget to it (``math.inf``: none)."""
-        body = {} if until is None else {"until": None if math.isinf(until) else until}
+        the budget to it (``math.inf``: none), and with ``wait``, reply once there."""
+        body: dict[str, Any] = (
+            {} if until is None else {"until": None if math.isinf(until) else until}
+        )
+        if wait:
+            body["wait"] = True
         payload = json.dumps(body).encode()
         for reply in self.stack.session.get(self.stack.keys["sim_run"], payload=payload,
-                                            timeout=10.0):  # fmt: skip
+                                            timeout=70.0):  # fmt: skip
             if reply.ok is not None:
                 msg: dict[str, Any] = json.loads(reply.ok.payload.to_bytes())
                 if not msg.get("ok"):
@@ -116,10 +120,10 @@ class SimRun:
         t = round(t, 9)
         if t <= self.t:
             return
-        self.drives(until=t)
+        self.drives(until=t, wait=True)  # replies once the drives are there
         deadline = time.monotonic() + self.wall_timeout
         while True:
-            s = self.client.status()
+            s = self.client.request("status", b'{"brief":true}')
             if s["t"] >= t - 1e-9 and self._recorded(t):
                 self.t = float(s["t"])
                 return
