@@ -234,13 +234,17 @@ def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> lis
     misses: list[str] = []
     print(f"\n(d) checks under load: {clients} clients x {queries} ptp checks, one every 0.5 s")
     lock = threading.Lock()
-    busy = [0]
     try:
         for label, moving in (("from rest", False), ("from a moving state", True)):
             lat: list[float] = []
-            busy[0] = 0
+            answered: list[bool] = []
 
-            def client(i: int, moving: bool = moving, lat: list[float] = lat) -> None:
+            def client(
+                i: int,
+                moving: bool = moving,
+                lat: list[float] = lat,
+                answered: list[bool] = answered,
+            ) -> None:
                 rng = np.random.default_rng(i)
                 for k in range(queries):
                     target = {"position": (home + [0, 0.01 * (k % 5), 0]).tolist()}
@@ -252,15 +256,16 @@ def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> lis
                         home.copy(), robot.home.rotation, twist, np.zeros(6)
                     )  # fmt: skip
                     t0 = time.perf_counter()
+                    ok = True
                     try:
                         proc.summary(req, start)
                     except PlanningFailedError as e:
                         if e.details.get("status") != "busy":
                             raise
-                        with lock:
-                            busy[0] += 1
+                        ok = False
                     with lock:
                         lat.append(time.perf_counter() - t0)
+                        answered.append(ok)
                     time.sleep(max(0.0, 0.5 - (time.perf_counter() - t0)))
 
             threads = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
@@ -269,10 +274,12 @@ def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> lis
             for t in threads:
                 t.join()
             ms = np.array(lat) * 1e3
+            planned = ms[np.array(answered)]
             p50, p99 = np.percentile(ms, 50), np.percentile(ms, 99)
             print(
-                f"    {label:<22} replies {len(ms)}, p50 {p50:6.1f} ms, p99 {p99:6.1f} ms, "
-                f"max {ms.max():6.1f} ms, busy {busy[0]}"
+                f"    {label:<20} replies {len(ms)}: p50 {p50:5.1f} ms, p99 {p99:5.1f} ms, max "
+                f"{ms.max():5.1f} ms; busy {len(ms) - len(planned)}; the planned ones' p99 "
+                f"{np.percentile(planned, 99):5.1f} ms"
             )
             if p99 > 200.0:
                 misses.append(f"(d) checks {label}: p99 {p99:.0f} ms")

@@ -16,10 +16,10 @@ not wait behind a queue of seconds. Three things keep their replies quick:
   state that is being planned waits for that plan, and a finished one is answered from a
   small LRU cache of outcomes, summaries and the planner's typed errors alike (a plan is
   a pure function of the request and the start state);
-- the queue is bounded by its expected wait: a check that would wait longer than
-  ``max_wait`` behind the ones already queued (their number times the recent planning
-  time) is refused at once with :class:`~control.errors.PlanningFailedError`, status
-  ``"busy"``, and nothing is planned;
+- the queue is bounded by its expected wait: a check whose reply would come later than
+  ``max_wait`` (0.12 s; the checks queued and itself, times the recent time a check holds
+  the planner as this process sees it) is refused at once with
+  :class:`~control.errors.PlanningFailedError`, status ``"busy"``, and nothing is planned;
 - motions (:meth:`PlannerProcess.plan`) are never cached nor refused.
 """
 
@@ -92,9 +92,9 @@ def check_key(request: MotionRequest, start: PlatformState) -> bytes:
 
 def admit(queued: int, estimate: float, max_wait: float) -> bool:
     """Whether a new check may queue behind ``queued`` others, each expected to take
-    ``estimate`` seconds, and still be planned within ``max_wait`` of now (an empty
+    ``estimate`` seconds, and still be answered within ``max_wait`` of now (an empty
     queue always admits)."""
-    return queued == 0 or queued * estimate <= max_wait
+    return queued == 0 or (queued + 1) * estimate <= max_wait
 
 
 def _ready() -> bool:
@@ -112,7 +112,7 @@ class PlannerProcess:
         dt: float,
         model: str,
         nice: int = 0,
-        max_wait: float = 0.15,
+        max_wait: float = 0.12,
         cache_size: int = 256,
     ) -> None:
         self._args = (robot, dt, model, nice)
@@ -122,7 +122,12 @@ class PlannerProcess:
         self._lock = threading.RLock()  # a restart may happen with it held
         self._cache: OrderedDict[bytes, tuple[bool, Any]] = OrderedDict()
         self._inflight: dict[bytes, Future[Any]] = {}
-        self._estimate = 0.02  # [s] recent planning time of a check (moving average)
+        # [s] recent time a check holds the planner as the caller sees it (moving average):
+        # from its submission, or the previous completion if later, to its own completion,
+        # so the process pool's and the result's overheads count too.
+        self._estimate = 0.02
+        self._last_done = 0.0
+        self._submitted: dict[bytes, float] = {}
         self.hits = self.shared = self.planned = self.refused = 0
 
     def _start(self) -> ProcessPoolExecutor:
@@ -168,6 +173,7 @@ class PlannerProcess:
                         status="busy",
                         queued=queued,
                     )
+                self._submitted[key] = time.perf_counter()
                 fut = self._submit(_summary, request, start)
                 self._inflight[key] = fut
                 self.planned += 1
@@ -186,15 +192,18 @@ class PlannerProcess:
         died: that is no outcome of the request)."""
         with self._lock:
             self._inflight.pop(key, None)
+            now = time.perf_counter()
+            held = now - max(self._submitted.pop(key, now), self._last_done)
+            self._last_done = now
             exc = fut.exception()
             if exc is None:
-                summary, seconds = fut.result()
-                self._estimate += 0.3 * (seconds - self._estimate)
+                summary, _ = fut.result()
                 self._cache[key] = (True, summary)
             elif isinstance(exc, PrrsError):
                 self._cache[key] = (False, pickle.dumps(exc))
             else:
                 return
+            self._estimate += 0.3 * (held - self._estimate)
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
 

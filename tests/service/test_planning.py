@@ -46,8 +46,8 @@ def proc() -> Iterator[PlannerProcess]:
 
 def test_admit_bounds_the_expected_wait() -> None:
     assert admit(0, 10.0, 0.0)  # an idle planner takes anything
-    assert admit(3, 0.04, 0.15)
-    assert not admit(4, 0.04, 0.15)
+    assert admit(2, 0.04, 0.15)  # answered after three checks: 0.12 s
+    assert not admit(3, 0.04, 0.15)
 
 
 def test_the_key_ignores_the_tag_not_the_start() -> None:
