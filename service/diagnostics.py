@@ -621,8 +621,13 @@ def joint_polygon(robot: Robot) -> Array:
 
 def generate_blueprint() -> rrb.Blueprint:
     """The layout a recording opens with: the robot in 3-D above the event log, beside
-    grouped plots (slider positions and speeds, errors, forces; pose, conditioning and
-    loop timing in tabs)."""
+    plots two by two (slider positions and speeds in tabs, following errors; forces; pose,
+    conditioning and loop timing in tabs), the side panels collapsed.
+
+    Each plot is tall enough for its legend's six sliders: five plots in a column beside
+    the open side panels left room for four at 1920×1080; four rows, five at 1440×900
+    (seen in the viewer).
+    """
     import_rerun()
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -631,12 +636,14 @@ def generate_blueprint() -> rrb.Blueprint:
                 rrb.TextLogView(name="events", origin="/", contents=["events", "plans"]),
                 row_shares=[3, 1],
             ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(
-                    name="slider positions", origin="/", contents=["sliders/q_cmd", "sliders/q"]
-                ),
-                rrb.TimeSeriesView(
-                    name="slider speeds", origin="/", contents=["sliders/qd_cmd", "sliders/qd"]
+            rrb.Grid(
+                rrb.Tabs(
+                    rrb.TimeSeriesView(
+                        name="slider positions", origin="/", contents=["sliders/q_cmd", "sliders/q"]
+                    ),
+                    rrb.TimeSeriesView(
+                        name="slider speeds", origin="/", contents=["sliders/qd_cmd", "sliders/qd"]
+                    ),
                 ),
                 rrb.TimeSeriesView(name="following errors", origin="errors"),
                 rrb.TimeSeriesView(name="feedforward forces", origin="forces"),
@@ -651,10 +658,13 @@ def generate_blueprint() -> rrb.Blueprint:
                     ),
                     rrb.TimeSeriesView(name="loop timing", origin="timing"),
                 ),
+                grid_columns=2,
             ),
             column_shares=[2, 3],
         ),
-        rrb.TimePanel(timeline=TIMELINE),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         auto_views=False,
     )
 
