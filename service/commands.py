@@ -106,8 +106,8 @@ def plant_config_from_args(args: argparse.Namespace) -> PlantConfig:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from service.lockstep import LockstepConfig, LockstepDrives
-    from service.sim import SimConfig, SimulatedDrives
+    from service.drives.lockstep import LockstepConfig, LockstepDrives
+    from service.drives.wall_clock import SimConfig, SimulatedDrives
 
     set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -311,7 +311,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
     serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
     try:
-        with SimRun(tmp, robot_file=args.robot, plant_args=plant_argv(args),
+        with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args),
                     serve_args=serve) as run:  # fmt: skip
             report = run_script(run, steps, robot)
     except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback

@@ -16,7 +16,7 @@ Two clocks (``ServiceConfig.clock``):
 
 - ``wall``: the service clock is CLOCK_MONOTONIC; the stream wakes every tick and sends
   setpoints a lookahead ahead of now. The drives run in real time.
-- ``sim``: the drives own time (:mod:`service.lockstep`). ``now`` is the time of the
+- ``sim``: the drives own time (:mod:`service.drives.lockstep`). ``now`` is the time of the
   latest feedback processed; the stream is driven by feedback, one thread in feedback
   order, sending setpoints up to the lookahead ahead of it. While a request is planned,
   nothing more is sent, so the simulated world waits for the plan and a motion's start

@@ -11,7 +11,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from service.stalls import StallWitness, late_by_stall, merged
+from service.drives.stalls import StallWitness, late_by_stall, merged
 
 RULE = {"window": 0.020, "recovery": 0.030, "grace": 0.010}
 

@@ -15,13 +15,12 @@ real drive's watchdog would not have seen that time pass). Plant time may then l
 wall clock briefly and catches up. Lateness is not hidden: every setpoint that arrives
 after its timestamp is counted and published with the feedback (``late_samples``), and
 so are those of them that a host stall explains (``late_in_host_stalls``, with the
-stalls a witness process saw: :mod:`service.stalls`). Both are counted 0.1 s after the
+stalls a witness process saw: :mod:`service.drives.stalls`). Both are counted 0.1 s after the
 setpoint arrived, once the witness has reported the stalls up to then.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import threading
@@ -33,17 +32,16 @@ import numpy as np
 import zenoh
 
 from control.errors import PrrsError
-from control.plant import DriveSamples, MujocoPlant, PlantConfig
+from control.plant import MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
+from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
+from service.drives.stalls import StallWitness, late_by_stall
 from service.protocol import encode, keys
 from service.realtime import realtime_thread
-from service.stalls import StallWitness, late_by_stall
 
 log = logging.getLogger("prrs.sim")
 
-#: A braked drive re-enables on a hold setpoint within this distance of where it is [m].
-REENABLE_TOLERANCE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -51,18 +49,10 @@ class SimConfig:
     period: float = 1e-3  # feedback period [s]
     watchdog_timeout: float = 0.15  # [s] without a covering setpoint: brake
     start: Pose | None = None  # where the robot is when the node starts (default home)
-    # How late setpoints are told late by host stalls: see service.stalls.late_by_stall.
+    # How late setpoints are told late by host stalls: see service.drives.stalls.late_by_stall.
     stall_window: float = 0.020
     stall_recovery: float = 0.030
     stall_grace: float = 0.010
-
-
-def parse_setpoints(payload: bytes) -> DriveSamples:
-    """A ``{ns}/cmd`` message as drive samples; KeyError, TypeError or ValueError if bad."""
-    rows = json.loads(payload)["samples"]
-    cols = {k: np.asarray([r[k] for r in rows], dtype=float) for k in ("q", "qd", "qdd", "tau_ff")}
-    t = np.asarray([r["t"] for r in rows], dtype=float)
-    return DriveSamples(t=t, **cols)
 
 
 class SimulatedDrives:

@@ -33,8 +33,8 @@ from control.errors import InvalidRequestError, PrrsError
 from control.plant import DriveSamples, MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
+from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
 from service.protocol import encode, error_reply, keys
-from service.sim import REENABLE_TOLERANCE, parse_setpoints
 
 log = logging.getLogger("prrs.sim")
 
