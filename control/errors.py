@@ -7,6 +7,7 @@ maps them one-to-one), a human sentence and a ``details`` mapping of plain JSON 
 from __future__ import annotations
 
 import json
+import math
 from typing import Any, ClassVar
 
 
@@ -91,3 +92,14 @@ def json_type(v: Any) -> str:
     if isinstance(v, dict):
         return "object"
     return type(v).__name__
+
+
+def is_finite_number(v: Any) -> bool:
+    """Whether a decoded JSON value is a finite number: not a boolean, not NaN or infinite,
+    not an integer beyond double range (``math.isfinite(10**400)`` raises OverflowError)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False

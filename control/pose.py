@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from control.errors import InvalidRequestError, describe
+from control.errors import InvalidRequestError, describe, is_finite_number
 
 Array = NDArray[np.float64]
 
@@ -120,17 +120,9 @@ def _vector3(v: Any, where: str) -> list[float]:
         raise InvalidRequestError(
             f"{where}: expected an array of 3 finite numbers, got {got}", field=where
         )
-    vals: list[float] = []
     for i, e in enumerate(v):
-        x = np.nan
-        if isinstance(e, int | float) and not isinstance(e, bool):
-            try:
-                x = float(e)
-            except OverflowError:  # an integer too large for a double
-                pass
-        if not np.isfinite(x):
+        if not is_finite_number(e):
             raise InvalidRequestError(
                 f"{where}[{i}]: expected a finite number, got {describe(e)}", field=where
             )
-        vals.append(x)
-    return vals
+    return [float(e) for e in v]

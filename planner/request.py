@@ -20,11 +20,10 @@ The validation is total: whatever JSON value stands in any place of the body, at
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from typing import Any
 
-from control.errors import InvalidRequestError, describe
+from control.errors import InvalidRequestError, describe, is_finite_number
 from control.pose import Pose
 
 MAX_WAYPOINTS = 64
@@ -89,16 +88,6 @@ def decode_json(body: bytes | str, *, max_bytes: int = MAX_BODY_BYTES) -> Any:
         raise InvalidRequestError("body: JSON nested too deeply", field="body") from None
 
 
-def _is_number(v: Any) -> bool:
-    """A finite JSON number (booleans and integers beyond double range are not)."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    try:
-        return math.isfinite(float(v))
-    except OverflowError:
-        return False
-
-
 def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = True) -> MotionRequest:
     """Validate a motion request body (bytes, text or an already decoded object).
 
@@ -121,7 +110,7 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
             field=unknown[0],
         )
     speed = d.get("speed", 1.0)
-    if not _is_number(speed) or not MIN_SPEED <= float(speed) <= 1.0:
+    if not is_finite_number(speed) or not MIN_SPEED <= float(speed) <= 1.0:
         raise InvalidRequestError(
             f"speed: got {describe(speed)}; expected a number in [{MIN_SPEED:g}, 1]",
             field="speed",
