@@ -526,11 +526,14 @@ def _omega_rate(
 
 
 def _omega_kernel(
-    phi: Array, f1: Array, f2: Array, f3: Array, eps: float, series: Array,
+    phi: Array, f1: Array, f2: Array, f3: Array, eps: float, taylor: float, series: Array,
     w1: Array, w2: Array, w3: Array,
 ) -> None:  # fmt: skip
-    """ω' = J_l φ', ω'' and ω''' (central difference of ω'' along the exact cubic of φ,
-    ±``eps``) for every sample, as :meth:`planner.path.GeometricPath.platform`."""
+    """ω' = J_l φ', ω'' and ω''' (central difference of ω'' ±``eps`` along the cubic of φ)
+    for every sample: with ``taylor`` 0 the first-order shifts of
+    :meth:`planner.path.GeometricPath.platform`, with 1 the local cubic's full Taylor
+    shifts of :func:`planner.ptp._platform_motion` (derivatives in time there)."""
+    q2, q3 = taylor * eps * eps / 2, taylor * eps * eps * eps / 6
     for k in range(phi.shape[0]):
         p0, p1, p2 = phi[k, 0], phi[k, 1], phi[k, 2]
         a0, a1, a2 = f1[k, 0], f1[k, 1], f1[k, 2]
@@ -545,12 +548,16 @@ def _omega_kernel(
         w1[k, 2] = a2 + a * x2 + b * y2
         w2[k, 0], w2[k, 1], w2[k, 2] = _omega_rate(p0, p1, p2, a0, a1, a2, b0, b1, b2, series)
         h0, h1, h2 = _omega_rate(
-            p0 + eps * a0, p1 + eps * a1, p2 + eps * a2, a0 + eps * b0, a1 + eps * b1,
-            a2 + eps * b2, b0 + eps * c0, b1 + eps * c1, b2 + eps * c2, series,
+            p0 + eps * a0 + (q2 * b0 + q3 * c0), p1 + eps * a1 + (q2 * b1 + q3 * c1),
+            p2 + eps * a2 + (q2 * b2 + q3 * c2), a0 + eps * b0 + q2 * c0,
+            a1 + eps * b1 + q2 * c1, a2 + eps * b2 + q2 * c2, b0 + eps * c0, b1 + eps * c1,
+            b2 + eps * c2, series,
         )  # fmt: skip
         l0, l1, l2 = _omega_rate(
-            p0 - eps * a0, p1 - eps * a1, p2 - eps * a2, a0 - eps * b0, a1 - eps * b1,
-            a2 - eps * b2, b0 - eps * c0, b1 - eps * c1, b2 - eps * c2, series,
+            p0 - eps * a0 + (q2 * b0 - q3 * c0), p1 - eps * a1 + (q2 * b1 - q3 * c1),
+            p2 - eps * a2 + (q2 * b2 - q3 * c2), a0 - eps * b0 + q2 * c0,
+            a1 - eps * b1 + q2 * c1, a2 - eps * b2 + q2 * c2, b0 - eps * c0, b1 - eps * c1,
+            b2 - eps * c2, series,
         )  # fmt: skip
         w3[k, 0] = (h0 - l0) / (2 * eps)
         w3[k, 1] = (h1 - l1) / (2 * eps)
@@ -564,14 +571,15 @@ if _njit is not None:
 
 
 def omega_terms(
-    phi: Array, f1: Array, f2: Array, f3: Array, eps: float
+    phi: Array, f1: Array, f2: Array, f3: Array, eps: float, *, taylor: bool = False
 ) -> tuple[Array, Array, Array]:
-    """ω', ω'', ω''' (M, 3) of the rotation-vector path φ(s) with φ', φ'', φ''' (M, 3):
-    the compiled :meth:`planner.path.GeometricPath.platform` terms (same equations)."""
+    """ω', ω'', ω''' (M, 3) of the rotation-vector path φ with its first three derivatives
+    (M, 3): the compiled :meth:`planner.path.GeometricPath.platform` terms, or with
+    ``taylor`` those of :func:`planner.ptp._platform_motion` (same equations)."""
     n = len(phi)
     w1, w2, w3 = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     args = [np.ascontiguousarray(x, dtype=float) for x in (phi, f1, f2, f3)]
-    _omega_compiled(*args, float(eps), _SERIES, w1, w2, w3)
+    _omega_compiled(*args, float(eps), 1.0 if taylor else 0.0, _SERIES, w1, w2, w3)
     return w1, w2, w3
 
 

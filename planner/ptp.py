@@ -172,6 +172,16 @@ def _platform_motion(
     if collinear:  # φ, φ̇, φ̈, φ⃛ along one axis: J_l φ̇ = φ̇ and J̇_l φ̇ = 0 exactly
         return x[:, :3], R, xd, xdd, xddd
 
+    if fused.available():  # the same equations, compiled
+        w, wd, wdd = fused.omega_terms(phi, phid, phidd, phiddd, 1e-4, taylor=True)
+        return (
+            x[:, :3],
+            R,
+            np.concatenate([xd[:, :3], w], axis=1),
+            np.concatenate([xdd[:, :3], wd], axis=1),
+            np.concatenate([xddd[:, :3], wdd], axis=1),
+        )
+
     def omega_dot(f: Array, fd: Array, fdd: Array) -> Array:
         Jl, Jld = so3_left_jacobian(f), so3_left_jacobian_dot(f, fd)
         return np.einsum("nij,nj->ni", Jl, fdd) + np.einsum("nij,nj->ni", Jld, fd)

@@ -181,3 +181,23 @@ def test_crossings_match_numpy() -> None:
     finally:
         fused.available = avail  # type: ignore[assignment]
     _close(fast, slow, 1e-12)
+
+
+def test_retarget_motion_terms_match_numpy() -> None:
+    """ω, ω̇, ω̈ of a move from a moving state (not collinear), compiled and numpy."""
+    from planner.ptp import _platform_motion
+
+    rng = np.random.default_rng(12)
+    n = 400
+    x, xd, xdd, xddd = (rng.normal(0.0, s, (n, 6)) for s in (0.3, 0.5, 2.0, 20.0))
+    x[:50, 3:] *= 1e-6  # near φ = 0: the series
+    R0 = matrix_from_rpy(np.array([[0.05, 0.1, -0.2]]))[0]
+    fast = _platform_motion(x, xd, xdd, xddd, R0)
+    avail = fused.available
+    try:
+        fused.available = lambda: False  # type: ignore[assignment]
+        slow = _platform_motion(x, xd, xdd, xddd, R0)
+    finally:
+        fused.available = avail  # type: ignore[assignment]
+    for a, b in zip(fast, slow, strict=True):
+        _close(a, b, 1e-10)
