@@ -122,6 +122,7 @@ def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
     with SimRun(out / "logs", serve_args=("--rerun-save", str(rrd.resolve()))) as run:
         print(f"service and simulated drives on the simulated clock, robot id "
               f"{run.stack.robot_id}; recording to {rrd}")  # fmt: skip
+        run.advance(settle)  # the drives come off their brakes and settle, as at power-up
         began, t0 = time.monotonic(), run.t
         for name, body, target in _script(robot):
             reply = run.client.request("motion", body)
