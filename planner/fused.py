@@ -5,11 +5,13 @@ Every planned sample (1 ms) goes through the complete inverse kinematics, the Ja
 the chain rates, the slider jerk and the complete inverse dynamics. The numpy kernels of
 :mod:`control` do this in a few hundred elementwise passes over (6, B) arrays, which is
 memory-bound; here one numba-compiled loop over the samples does all of it per sample,
-in registers, with the same equations in the same order:
+in registers, with the same equations:
 
 - inverse kinematics: paper eq. 4–8 as in :func:`control.kinematics.inverse_kinematics`
-  (rod quadratic q_i = A_ix − σ_i √(l² − Δy² − Δz²), subproblem 2 twice, subproblem 1),
-  status flags included; Jacobian rows [n', r × n'] (eq. 14, 16);
+  (rod quadratic q_i = A_ix − σ_i √(l² − Δy² − Δz²), then the universal joint by
+  subproblem 2 as far as its limit needs: the status flags of every chain; the joint
+  angles themselves are left to :attr:`~control.kinematics.IKResult.joints`, which solves
+  them on first use); Jacobian rows [n', r × n'] (eq. 14, 16);
 - conditioning: the Frobenius screen cond₂ ≤ ‖J_s‖_F ‖J_s⁻¹‖_F of
   :func:`control.kinematics.well_conditioned`; samples it does not settle go to numpy's
   SVD afterwards, so the flag is exact;
@@ -17,14 +19,21 @@ in registers, with the same equations in the same order:
   (:mod:`control.rates`);
 - jerk: q⃛ = (ṅ · a_A + n · j_A + 2 ṅ · n̈ − ṅ_x q̈) / n_x
   (:func:`planner.limits.slider_jerk`);
-- forces: the complete model's virtual work, Jᵀ τ = −(W_platform + Σ W_rod) − J ᵀ L
-  (:mod:`control.dynamics`), Jᵀ solved by Gaussian elimination with partial pivoting.
+- forces: the complete model's virtual work (:mod:`control.dynamics`),
+  τ = J⁻ᵀ(−W_platform − Σ_i [G_A,i; r_i × G_A,i]) − L, the 6 × 6 system solved by
+  Gaussian elimination with partial pivoting.
 
-The numpy kernels stay the reference: ``tests/planner/test_fused.py`` compares the two
-on random motions (to 1e-9 relative). Without numba, or with ``PRRS_NUMBA=0`` in the
-environment, :func:`available` is False and the planner uses the numpy kernels. The
-compiled code is cached on disk (``cache=True``): a process pays ~0.3 s to load it, and
-only the first run on a machine compiles (a few seconds).
+Smaller loops below serve the planner around it: the angular path derivatives ω', ω'',
+ω''' (:func:`omega_terms`), the term table's interpolation (:func:`table_at`), the knot
+crossings of a speed profile (:func:`crossings`), ruckig's piecewise cubics
+(:func:`piecewise_cubics`), exp(φ) R0 (:func:`rotations`) and the maxima of the limited
+series (:func:`limit_maxima`).
+
+The numpy code stays the reference and the fallback: ``tests/planner/test_fused.py``
+compares every loop with it (to 1e-9 relative or better). Without numba, or with
+``PRRS_NUMBA=0`` in the environment, :func:`available` is False and the planner runs the
+numpy code. The compiled code is cached next to this file (``cache=True``): the first run
+on a machine compiles for about 12 s (once), later processes load it in about 1 s.
 """
 
 from __future__ import annotations
