@@ -496,7 +496,7 @@ class TimeQP:
             solver.setup(
                 sp.diags(w, format="csc"), q, A, l_, u_, verbose=False, eps_abs=_EPS_QP,
                 eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM, rho=_RHO,
-                adaptive_rho_interval=25,
+                adaptive_rho_interval=25, check_termination=5,
             )  # fmt: skip
             solver.warm_start(x=z_ref)
             self._key = key
