@@ -500,7 +500,7 @@ class MujocoPlant:
 
     # ---- simulation -------------------------------------------------------------------
 
-    def advance(self, until_t: float) -> PlantTrace:
+    def advance(self, until_t: float, *, loop_errors: bool = True) -> PlantTrace:
         """Step the physics to ``until_t`` [s] (rounded up to whole steps), playing the queue.
 
         Per step [t, t + dt]: the sample in force is the latest with timestamp ≤ t + dt/2
@@ -508,7 +508,9 @@ class MujocoPlant:
         longer than ``watchdog_timeout``; the force is :func:`~control.laws.drive_pd` of
         that sample and the measurement at t (integral term when ``gains.ki`` > 0, not
         integrating while saturated), clipped to ±``force_limit`` and held over the step.
-        Returns the steps taken (also kept in :meth:`history`).
+        Returns the steps taken (also kept in :meth:`history`); with ``loop_errors=False``
+        their ``loop_error`` is NaN (it costs a fifth of a step: a drive node that does not
+        report it skips it).
         """
         cfg = self.config
         dt = cfg.timestep
@@ -582,7 +584,7 @@ class MujocoPlant:
                 saturated=sat,
                 position=d.xpos[mr.platform_body],
                 rotation=d.xmat[mr.platform_body],
-                loop_error=loop_error(mr, d),
+                loop_error=loop_error(mr, d) if loop_errors else math.nan,
                 covered=covered,
                 braking=self._braked,
             )

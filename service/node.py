@@ -60,6 +60,7 @@ from service.protocol import (
     pose_dict,
 )
 from service.realtime import realtime_thread
+from service.sent import SentHistory
 from service.timeline import Segment, Timeline
 
 log = logging.getLogger("prrs.service")
@@ -122,8 +123,7 @@ class MotionService:
         self._pose_estimate: tuple[np.ndarray, np.ndarray] | None = None
         self._sent_until = 0.0
         self._seq = 0
-        # (t, q, q̇, q̈) of the setpoints sent, newest last: for following error and rewinds
-        self._sent: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=4000)
+        self._sent = SentHistory(self.cfg.dt)  # for following error and rewinds
         self._stops_pending: list[tuple[float, str]] = []  # (end time, reason) of stops
         # A fault found off the streaming thread, tripped (stop planned) on it:
         self._pending_fault: tuple[str, str, dict[str, Any]] | None = None
@@ -389,9 +389,7 @@ class MotionService:
         replaced = tl.splice(segments)
         if t0 <= self._sent_until + 1e-9:
             self._sent_until = t0 - self.cfg.dt
-            while self._sent and self._sent[-1][0] > self._sent_until + 1e-9:
-                self._sent.pop()
-            self.guard.rewind(self._sent[-1][1:] if self._sent else None)
+            self.guard.rewind(self._sent.rewind(self._sent_until))
         return replaced
 
     def _schedule_stop(self, reason: str) -> tuple[float, float]:
@@ -599,24 +597,9 @@ class MotionService:
             )
 
     def _commanded_q(self, t: float) -> np.ndarray | None:
-        """The commanded slider positions at time t, interpolated between the setpoints
-        sent around it (the last one after the end), if still known.
-
-        Interpolated, not the setpoint last in force: feedback comes at the drives' own
-        clock phase, up to 1 ms after a setpoint's time, and at 0.5 m/s a zero-order hold
-        would report up to 0.5 mm of following error the robot does not have (measured:
-        ~1 µm or ~400 µm from one start of the drives to the next)."""
+        """The commanded slider positions at time t (see :meth:`SentHistory.commanded_q`)."""
         with self._lock:
-            later = None
-            for ts, q, _, _ in reversed(self._sent):
-                if ts <= t + 1e-9:
-                    if later is None or later[0] - ts > 1.5 * self.cfg.dt:
-                        return q  # the newest, or a rewind left a gap: no neighbour
-                    w = (t - ts) / (later[0] - ts)
-                    out: np.ndarray = q + w * (later[1] - q)
-                    return out
-                later = (ts, q)
-        return None
+            return self._sent.commanded_q(t)
 
     # ---- the streaming thread --------------------------------------------------------
 
@@ -706,8 +689,7 @@ class MotionService:
                 self._pub_cmd.put(encode(msg))
                 self._seq += 1
                 self._sent_until = float(run.t[-1])
-                for k in range(len(run.t)):
-                    self._sent.append((float(run.t[k]), run.q[k], run.qd[k], run.qdd[k]))
+                self._sent.extend(run)
                 self._observe("cmd", msg)
 
     def _finish(self, now: float) -> None:

@@ -261,7 +261,7 @@ class LockstepDrives:
                     wall0, sim0 = time.monotonic(), plant.now  # pace from here on
                     continue
                 was_braked = plant.braked
-                trace = plant.advance(plant.now + n * dt)
+                trace = plant.advance(plant.now + n * dt, loop_errors=False)
                 plant.clear_history()
                 self.steps += n
                 # Row j of the trace is the state at the start of step j; row 0 was
