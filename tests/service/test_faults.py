@@ -276,12 +276,17 @@ def test_drives_braked_mid_motion_are_taken_over_where_they_stand_on_reset(
     on a hold there) and the next motion runs."""
     s = LocalStack(tmp_path)
     try:
-        s.client.move([0.0, 0.15, -0.12])
+        move = s.client.move([0.0, 0.15, -0.12])
         time.sleep(0.3)
         _freeze(s, "serve", 0.5)
         fault = s.wait_event("fault", timeout=5)
         assert fault["detail"]["code"] in ("drives_braked", "feedback_lost")
         s.wait_event("stopped", timeout=5)
+        # The drives braked on the way: the motion did not arrive, and nobody is told so.
+        with s._lock:
+            ends = [e["event"] for e in s.events if e["motion_id"] == move["motion_id"]]
+        assert "motion_finished" not in ends
+        assert {"motion_failed", "motion_replaced"} & set(ends), ends
         with s._lock:
             fb = s.feedback[-1]
         assert fb["braked"]
