@@ -704,9 +704,11 @@ def _sqp(
         if T_fit < fit[0]:
             fit = (T_fit, nodes)
         fits.append(fit[0])
-        # Diminishing returns: the last _PATIENCE steps took less than _GAIN off the
+        # Diminishing returns: the SQP's own iterate is nearly feasible (slowing it to fit
+        # costs less than _GAIN) and the last _PATIENCE steps took less than _GAIN off the
         # duration the iterates fit in; the fitted one keeps every constraint at its points.
-        if len(fits) > _PATIENCE and fits[-1 - _PATIENCE] - fits[-1] < _GAIN * fits[-1]:
+        near = T_fit <= T * (1.0 + _GAIN)
+        if near and len(fits) > _PATIENCE and fits[-1 - _PATIENCE] - fits[-1] < _GAIN * fits[-1]:
             keep()
             return done()
         if bad:

@@ -363,3 +363,31 @@ def test_speed_and_paper_model() -> None:
     paper = plan_path_detailed(ROBOT, wps, model="paper")
     check_plan(paper, wps)
     assert paper.trajectory.model == "paper"
+
+
+def _random_paths(seed: int, count: int) -> list[list[Pose]]:
+    """``count`` random 2–8 waypoint sets in the working volume (±30 mm / ±5° around home,
+    a third of them spread along a Y sweep)."""
+    home = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        n = int(rng.integers(2, 9))
+        off = np.column_stack(
+            [rng.uniform(-0.03, 0.03, (n, 3)), rng.uniform(-0.087, 0.087, (n, 3))]
+        )
+        if rng.random() < 0.3:
+            off[:, 1] += np.linspace(-0.12, 0.12, n)
+        out.append([Pose.from_array(home + o) for o in off])
+    return out
+
+
+@pytest.mark.parametrize("index", [17, 26, 49, 62])
+def test_sqp_does_not_stop_before_its_iterates_are_feasible(index: int) -> None:
+    """Paths on which an SQP that stopped on diminishing returns of the fitted duration
+    while its own iterates were still far from feasible returned the slowed first
+    reference (1.4x toppra instead of 1.11-1.18x): the duration stays within 1.2x."""
+    wps = _random_paths(5, index + 1)[index]
+    traj = plan_path_detailed(ROBOT, wps).trajectory
+    assert traj.limits.ok
+    assert traj.duration <= 1.2 * float(traj.info["toppra_duration"])  # type: ignore[arg-type]
