@@ -800,3 +800,43 @@ def crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> Ar
     s, v, a = (np.ascontiguousarray(x, dtype=float) for x in nodes)
     _crossings_compiled(s, v, a, float(h), np.ascontiguousarray(targets, dtype=float), out)
     return out
+
+
+def _projected_kernel(
+    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array, out: Array
+) -> None:
+    """For every point m: the unit vector e of w = c1 y1 + c2 y2 + c3 y3 (where w vanishes,
+    of y1, else y2, as :func:`planner.retime._unit`) and its dot products with y1, y2, y3
+    into out[m] (the norm constraint |w| ≤ B linearized as e · w ≤ B)."""
+    for m in range(y1.shape[0]):
+        w0 = c1[m] * y1[m, 0] + c2[m] * y2[m, 0] + c3[m] * y3[m, 0]
+        w1 = c1[m] * y1[m, 1] + c2[m] * y2[m, 1] + c3[m] * y3[m, 1]
+        w2 = c1[m] * y1[m, 2] + c2[m] * y2[m, 2] + c3[m] * y3[m, 2]
+        for f in (y1, y2):
+            nf = np.sqrt(f[m, 0] ** 2 + f[m, 1] ** 2 + f[m, 2] ** 2)
+            if np.sqrt(w0 * w0 + w1 * w1 + w2 * w2) < 1e-12 * (1 + nf):
+                w0, w1, w2 = f[m, 0], f[m, 1], f[m, 2]
+        n = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if n > 0:
+            w0, w1, w2 = w0 / n, w1 / n, w2 / n
+        else:
+            w0 = w1 = w2 = 0.0
+        out[m, 0] = w0 * y1[m, 0] + w1 * y1[m, 1] + w2 * y1[m, 2]
+        out[m, 1] = w0 * y2[m, 0] + w1 * y2[m, 1] + w2 * y2[m, 2]
+        out[m, 2] = w0 * y3[m, 0] + w1 * y3[m, 1] + w2 * y3[m, 2]
+
+
+if _njit is not None:
+    _projected_compiled = _njit(_projected_kernel)
+
+
+def projected(
+    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array
+) -> tuple[Array, Array, Array]:
+    """(M, 1) each: e · y1, e · y2, e · y3 with e the unit vector of c1 y1 + c2 y2 + c3 y3
+    (see :func:`_projected_kernel`); y (M, 3), c (M,)."""
+    out = np.empty((len(y1), 3))
+    ys = [np.ascontiguousarray(y, dtype=float) for y in (y1, y2, y3)]
+    cs = [np.ascontiguousarray(c, dtype=float).reshape(-1) for c in (c1, c2, c3)]
+    _projected_compiled(*ys, *cs, out)
+    return out[:, 0:1], out[:, 1:2], out[:, 2:3]

@@ -148,6 +148,17 @@ def _unit(v: Array, *fallbacks: Array) -> Array:
     return res
 
 
+def _projections(
+    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array
+) -> tuple[Array, Array, Array]:
+    """e · y1, e · y2, e · y3 (M, 1) with e the unit vector of w = c1 y1 + c2 y2 + c3 y3
+    (y (M, 3), c (M,)): a norm bound |w| ≤ B linearized at the reference as e · w ≤ B."""
+    if fused.available():  # the same, compiled
+        return fused.projected(y1, y2, y3, c1, c2, c3)
+    e = _unit(c1[:, None] * y1 + c2[:, None] * y2 + c3[:, None] * y3, y1, y2)
+    return _dot(e, y1), _dot(e, y2), _dot(e, y3)
+
+
 def _dot(e: Array, y: Array) -> Array:
     out: Array = np.sum(e * y, axis=1, keepdims=True)
     return out
@@ -255,9 +266,10 @@ def _linearize(
     }
     cap = speed_cap(dc, caps)
 
-    v, a = acc_pts.v[:, None], acc_pts.a[:, None]
-    e_p = _unit(da.p1 * a + da.p2 * v**2, da.p1, da.p2)
-    e_w = _unit(da.w1 * a + da.w2 * v**2, da.w1, da.w2)
+    v, a = acc_pts.v, acc_pts.a
+    zero, none = np.zeros_like(da.p1), np.zeros_like(v)
+    ep1, ep2, _ = _projections(da.p1, da.p2, zero, a, v**2, none)
+    ew1, ew2, _ = _projections(da.w1, da.w2, zero, a, v**2, none)
     ab = np.array(
         [b["slider_acceleration"] * f["slider_acceleration"]] * 6
         + [b["slider_force"] * f["slider_force"]] * 6
@@ -265,22 +277,22 @@ def _linearize(
            b["platform_angular_acceleration"] * f["platform_angular_acceleration"]]
     )  # fmt: skip
     acc = (
-        np.concatenate([da.q1, da.fu, _dot(e_p, da.p1), _dot(e_w, da.w1)], axis=1) / ab,
-        np.concatenate([da.q2, da.fx, _dot(e_p, da.p2), _dot(e_w, da.w2)], axis=1) / ab,
+        np.concatenate([da.q1, da.fu, ep1, ew1], axis=1) / ab,
+        np.concatenate([da.q2, da.fx, ep2, ew2], axis=1) / ab,
         np.concatenate([np.zeros_like(da.q1), da.f0, np.zeros((len(v), 2))], axis=1) / ab,
     )
-    v, a, j = jerk_pts.v[:, None], jerk_pts.a[:, None], jerk_pts.j[:, None]
-    g_p = _unit(dj.p1 * j + 3 * dj.p2 * v * a + dj.p3 * v**3, dj.p1, dj.p2)
-    g_w = _unit(dj.w1 * j + 3 * dj.w2 * v * a + dj.w3 * v**3, dj.w1, dj.w2)
+    v, a, j = jerk_pts.v, jerk_pts.a, jerk_pts.j
+    gp1, gp2, gp3 = _projections(dj.p1, dj.p2, dj.p3, j, 3 * v * a, v**3)
+    gw1, gw2, gw3 = _projections(dj.w1, dj.w2, dj.w3, j, 3 * v * a, v**3)
     jb = np.array(
         [b["slider_jerk"] * f["slider_jerk"]] * 6
         + [b["platform_jerk"] * f["platform_jerk"],
            b["platform_angular_jerk"] * f["platform_angular_jerk"]]
     )  # fmt: skip
     jerk = (
-        np.concatenate([dj.q1, _dot(g_p, dj.p1), _dot(g_w, dj.w1)], axis=1) / jb,
-        np.concatenate([dj.q2, _dot(g_p, dj.p2), _dot(g_w, dj.w2)], axis=1) / jb,
-        np.concatenate([dj.q3, _dot(g_p, dj.p3), _dot(g_w, dj.w3)], axis=1) / jb,
+        np.concatenate([dj.q1, gp1, gw1], axis=1) / jb,
+        np.concatenate([dj.q2, gp2, gw2], axis=1) / jb,
+        np.concatenate([dj.q3, gp3, gw3], axis=1) / jb,
     )
     return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk)
 

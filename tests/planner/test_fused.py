@@ -201,3 +201,24 @@ def test_retarget_motion_terms_match_numpy() -> None:
         fused.available = avail  # type: ignore[assignment]
     for a, b in zip(fast, slow, strict=True):
         _close(a, b, 1e-10)
+
+
+def test_norm_projections_match_numpy() -> None:
+    """The linearized norm rows (unit vector of the reference's value, its fallbacks where
+    that vanishes), compiled and numpy."""
+    from planner import retime
+
+    rng = np.random.default_rng(13)
+    y1, y2, y3 = (rng.normal(0.0, 1.0, (300, 3)) for _ in range(3))
+    c1, c2, c3 = (rng.normal(0.0, 1.0, 300) for _ in range(3))
+    c1[:20] = c2[:20] = c3[:20] = 0.0  # w = 0: the first fallback, y1
+    y1[10:20] = 0.0  # and y1 = 0 too: the second, y2
+    fast = retime._projections(y1, y2, y3, c1, c2, c3)
+    avail = fused.available
+    try:
+        fused.available = lambda: False  # type: ignore[assignment]
+        slow = retime._projections(y1, y2, y3, c1, c2, c3)
+    finally:
+        fused.available = avail  # type: ignore[assignment]
+    for a, b in zip(fast, slow, strict=True):
+        _close(a, b, 1e-14)
