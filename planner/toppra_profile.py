@@ -139,7 +139,7 @@ def _polygon_rows(y1: Array, y2: Array) -> tuple[Array, Array]:
     L = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # columns √λ_i v_i
     th = 2 * np.pi * np.arange(_POLYGON) / _POLYGON
     n = np.stack([np.cos(th), np.sin(th)], -1)  # (m, 2)
-    rows = np.einsum("mi,kji->kmj", n, L)  # (M, m, 2): n_j · Λ^½ Vᵀ
+    rows = np.matmul(L, n.T).transpose(0, 2, 1)  # (M, m, 2): n_j · Λ^½ Vᵀ
     return rows[..., 0], rows[..., 1]
 
 
