@@ -136,3 +136,36 @@ def test_a_refused_request_is_reported_in_its_row_with_exit_1(tmp_path: Path) ->
     first, second = report["motions"]
     assert first["outcome"] == "refused" and first["error"]["code"] == "unreachable"
     assert second["outcome"] == "finished" and not report["ok"]
+
+
+def test_a_fault_while_a_motion_is_planned_does_not_stop_time(tmp_path: Path) -> None:
+    """Drives running freely, a fault while the stream is held for a plan (NaN feedback
+    during a path's planning): the drives use up what was sent and wait; the plan is
+    refused, the fault's stop goes out once the hold ends, and time goes on. (It once
+    stood still for good: the stop could not be sent while held, nothing sent it later.)"""
+    wps = [_at(0.01 * (-1) ** k, 0.002 * k) for k in range(12)]
+    with SimRun(tmp_path, wall_timeout=20.0) as run:
+        run.advance(0.1)
+        run.run_freely()
+        pub = run.session.declare_publisher(run.keys["feedback"])
+        result: dict[str, Any] = {}
+
+        def ask() -> None:
+            try:
+                result["reply"] = run.client.request("motion", {"kind": "path",
+                                                                "waypoints": wps})  # fmt: skip
+            except Exception as exc:
+                result["error"] = exc
+
+        th = threading.Thread(target=ask)
+        th.start()
+        time.sleep(0.02)
+        pub.put(b'{"t": 0.05, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
+        th.join(timeout=60)
+        assert getattr(result.get("error"), "code", None) == "planning_failed", result
+        t0 = run.drives()["t"]
+        deadline = time.monotonic() + 10
+        while run.drives()["t"] < t0 + 0.5 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert run.drives()["t"] >= t0 + 0.5  # time goes on
+        assert run.client.status()["fault"]["code"] == "feedback_invalid"

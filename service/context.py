@@ -1,0 +1,70 @@
+"""What every room of the motion service shares: the robot and settings, the one lock,
+the service clock, and the way out for events and observed messages."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from control.robot import Robot
+from service.events import EventLog
+from service.outcomes import GoalTolerance
+
+log = logging.getLogger("prrs.service")
+
+#: ``fn(kind, message)``: "cmd", "state", "event", "feedback" or "plan".
+Observer = Callable[[str, dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Timing and supervision settings of the service [SI]."""
+
+    dt: float = 1e-3  # setpoint period
+    lookahead: float = 0.020  # how far ahead of now setpoints are sent (≤ 20 ms)
+    tick: float = 0.004  # streaming period
+    state_period: float = 0.010  # ~100 Hz state messages
+    splice_margin: float = 0.030  # a replacement starts this far after the request
+    feedback_timeout: float = 0.250  # feedback older than this while enabled: fault (a shared
+    # 2-core machine stalls Python processes for 100 ms now and then; a real drive bus
+    # would allow far less)
+    following_error_limit: float = 0.005  # [m] on any slider: fault
+    model: str = "complete"
+    clock: str = "wall"  # "wall" or "sim" (see service.node)
+    sim_timeout: float = 5.0  # sim clock: wall seconds without a sign of the drives: fault
+    goal: GoalTolerance = field(default_factory=GoalTolerance)
+
+
+class NodeContext:
+    """The shared part of one service (see the module docstring). The timeline, the
+    stream's and the supervisor's state are guarded by :attr:`lock` (reentrant)."""
+
+    def __init__(
+        self, robot: Robot, cfg: ServiceConfig, events: EventLog, observers: list[Observer]
+    ) -> None:
+        self.robot, self.cfg, self.events, self.observers = robot, cfg, events, observers
+        self.lock = threading.RLock()
+        self.sim = cfg.clock == "sim"
+        self.sim_now = 0.0  # sim clock: the time of the latest feedback processed
+
+    def now(self) -> float:
+        """The service clock [s]: CLOCK_MONOTONIC, shared by the processes of one host, or
+        on the sim clock the time of the latest feedback processed."""
+        return self.sim_now if self.sim else time.monotonic()
+
+    def emit(self, event: str, motion_id: str | None, **detail: Any) -> None:
+        msg = {"t": self.now(), "event": event, "motion_id": motion_id, "detail": detail}
+        msg = self.events.emit(msg)
+        log.info("event %s %s %s", event, motion_id, detail)
+        self.observe("event", msg)
+
+    def observe(self, kind: str, msg: dict[str, Any]) -> None:
+        for fn in self.observers:
+            try:
+                fn(kind, msg)
+            except Exception:  # an observer must never break the control loop
+                log.exception("observer failed")

@@ -1,0 +1,225 @@
+"""The service's answers to requests: motion, check, stop, reset, status, events/recent.
+
+A motion is planned in a child process (:mod:`service.planning`) from the commanded state
+at the instant it will start, then spliced into the timeline; requests that change the
+motion are serialized. When it starts depends on the clock: on the wall clock a margin
+covers the planning time (twice the upper quartile of recent ptp plans), and a plan that
+is late anyway is retried further ahead; on the simulated clock the stream waits for the
+plan, so the motion starts right after the setpoints already sent.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from control.errors import InvalidRequestError, PlanningFailedError
+from planner.request import MotionRequest, decode_json, parse_request
+from planner.trajectory import PlatformState, Trajectory
+from service.context import NodeContext
+from service.planning import PlannerProcess
+from service.protocol import FaultActiveError
+from service.stream import Stream
+from service.supervisor import Supervisor
+from service.timeline import Segment, Timeline
+
+Planned = tuple[str, float, Trajectory, list[Segment]]  # motion id, start, plan, replaced
+
+
+class Commands:
+    """One method per queryable, each ``(body) -> reply`` (see the module docstring)."""
+
+    def __init__(
+        self,
+        ctx: NodeContext,
+        stream: Stream,
+        supervisor: Supervisor,
+        planner: PlannerProcess,
+        checker: PlannerProcess,
+    ) -> None:
+        self.ctx, self.stream, self.supervisor = ctx, stream, supervisor
+        self._planner, self._checker = planner, checker
+        self._command_lock = threading.Lock()
+        # Recent ptp planning times [s] (wall clock): a replacement starts twice their
+        # upper quartile after its request, so that it is ready before its first sample is
+        # due. Not the slowest: one plan caught in a host freeze (~0.3 s) made every
+        # retarget after it start 0.6 s late. Paths start from rest only, as soon as they
+        # are planned, and do not count.
+        self._plan_times: deque[float] = deque(maxlen=20)
+
+    def handlers(self) -> dict[str, Any]:
+        return {
+            "motion": self.motion,
+            "check": self.check,
+            "stop": self.stop,
+            "reset": self.reset,
+            "status": self.status,
+            "recent": self.recent,
+        }
+
+    # ---- motion and check ------------------------------------------------------------
+
+    def _require_ready(self) -> Timeline:
+        tl, fault = self.stream.timeline, self.supervisor.fault
+        if tl is None:
+            raise FaultActiveError("no feedback from the drives yet: the service cannot move")
+        if fault is not None:
+            raise FaultActiveError(
+                f"fault active ({fault['code']}: {fault['message']}); stop and reset",
+                fault=fault,
+            )
+        return tl
+
+    def _start_state(self, req: MotionRequest, t_start: float, tl: Timeline) -> PlatformState:
+        with self.ctx.lock:
+            state = tl.state_at(t_start)
+        if req.kind == "path" and not state.at_rest_now:
+            raise InvalidRequestError(
+                "a path starts at rest: stop the running motion first, or send a ptp move",
+                field="kind",
+            )
+        return state
+
+    def check(self, body: bytes) -> dict[str, Any]:
+        req = parse_request(body, allow_start=False)
+        tl = self._require_ready()
+        t_start = tl.grid(self.ctx.now() + self.ctx.cfg.splice_margin)
+        # Only the summary comes back: a check's trajectory is never played.
+        out = {"ok": True, **self._checker.summary(req, self._start_state(req, t_start, tl))}
+        if req.tag is not None:
+            out["tag"] = req.tag
+        return out
+
+    def motion(self, body: bytes) -> dict[str, Any]:
+        ctx = self.ctx
+        req = parse_request(body, allow_start=False)  # invalid_request, fault or not
+        with self._command_lock:
+            tl = self._require_ready()
+            plan_here = self._plan_on_sim_clock if ctx.sim else self._plan_on_wall_clock
+            motion_id, t_start, traj, replaced = plan_here(req, tl)
+        self.stream.send(ctx.now())  # the new samples go out now, not at the next tick
+        self.supervisor.replaced(replaced, motion_id, t_start)
+        summary = traj.summary()
+        ctx.emit("motion_started", motion_id, request=req.to_dict(), starts_at=t_start, **summary)
+        ctx.observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
+        out = {"ok": True, "motion_id": motion_id, "starts_at": t_start, **summary}
+        if req.tag is not None:
+            out["tag"] = req.tag
+        return out
+
+    def _not_stopped(self, epoch: int) -> None:
+        if self.stream.epoch != epoch:
+            raise PlanningFailedError(
+                "a stop arrived while this motion was being planned; not started"
+            )
+
+    def _plan_on_sim_clock(self, req: MotionRequest, tl: Timeline) -> Planned:
+        """Plan with the stream held: the drives stop where the setpoints sent so far end,
+        so the motion can start right after them, however long the plan takes."""
+        ctx, stream = self.ctx, self.stream
+        with ctx.lock:
+            stream.held += 1
+            epoch = stream.epoch
+            t_start = tl.grid(
+                max(ctx.now() + ctx.cfg.splice_margin, stream.sent_until + ctx.cfg.dt)
+            )
+        try:
+            traj = self._planner.plan(req, self._start_state(req, t_start, tl))
+            with ctx.lock:
+                self._not_stopped(epoch)
+                self._require_ready()
+                motion_id = uuid.uuid4().hex[:12]
+                replaced = stream.splice([Segment(traj, t_start, motion_id)])
+        finally:
+            with ctx.lock:
+                stream.held -= 1
+                # Whatever came of the plan, the stream goes on: the drives wait for it
+                # (a stop spliced meanwhile, e.g. a fault's, could not be sent while held).
+                stream.send(ctx.now())
+        return motion_id, t_start, traj, replaced
+
+    def _plan_on_wall_clock(self, req: MotionRequest, tl: Timeline) -> Planned:
+        ctx, cfg = self.ctx, self.ctx.cfg
+        epoch = self.stream.epoch
+        for attempt in range(4):  # a late plan is retried, each time further ahead
+            typical = float(np.percentile(self._plan_times, 75)) if self._plan_times else 0.0
+            margin = max(cfg.splice_margin, 2.0 * typical)
+            t_start = tl.grid(ctx.now() + margin * (1 + attempt))
+            began = time.perf_counter()
+            with ctx.lock:  # holding still, with nothing else planned after?
+                resting = tl.segment_at(t_start) is None and not [
+                    s for s in tl.segments if s.start > t_start
+                ]
+            idle_from = t_start if resting else None
+            traj = self._planner.plan(req, self._start_state(req, t_start, tl))
+            took = time.perf_counter() - began
+            if req.kind == "ptp":  # retargets of a moving robot are ptp moves
+                self._plan_times.append(took)
+            with ctx.lock:
+                self._not_stopped(epoch)
+                self._require_ready()
+                if idle_from is not None and tl.segment_at(idle_from) is None:
+                    # From rest the plan does not depend on when it starts: start it
+                    # as soon as possible after planning, however long that took (the
+                    # first samples go out at once, well before they are due).
+                    # Not before the timeline comes to rest (a motion may still run
+                    # now that ends before idle_from).
+                    soonest = ctx.now() + cfg.lookahead / 2
+                    rest_from = max((g.end + cfg.dt for g in tl.segments), default=soonest)
+                    t_start = tl.grid(max(soonest, rest_from))
+                if ctx.now() < t_start - cfg.dt:
+                    motion_id = uuid.uuid4().hex[:12]
+                    replaced = self.stream.splice([Segment(traj, t_start, motion_id)])
+                    return motion_id, t_start, traj, replaced
+        raise PlanningFailedError("planning missed its deadline four times")
+
+    # ---- stop, reset, status, events -------------------------------------------------
+
+    def stop(self, body: bytes) -> dict[str, Any]:
+        if self.stream.timeline is None:
+            raise FaultActiveError("no feedback from the drives yet: nothing is moving")
+        t_start, duration = self.supervisor.stop("requested")
+        return {"ok": True, "starts_at": t_start, "duration": duration}
+
+    def reset(self, body: bytes) -> dict[str, Any]:
+        sup, ctx = self.supervisor, self.ctx
+        with self._command_lock, ctx.lock:
+            if sup.fault is None:
+                return {"ok": True, "cleared": None}
+            tl = self.stream.timeline
+            if tl is not None and tl.segment_at(ctx.now()) is not None:
+                raise FaultActiveError("the stop is still running; reset when at rest")
+            if sup.missing():
+                raise FaultActiveError("feedback from the drives is still missing")
+            cleared, sup.fault = sup.fault, None
+            fb = sup.feedback
+            if sup.drives_braked and fb is not None:
+                # Braked drives stand wherever the brake caught them and take no setpoint
+                # that does not hold them there: take over from where they stand.
+                self.stream.hold_here(fb[1])
+        ctx.emit("fault_cleared", None, fault=cleared)
+        return {"ok": True, "cleared": cleared}
+
+    def status(self, body: bytes) -> dict[str, Any]:
+        ctx, sup = self.ctx, self.supervisor
+        if body.strip() == b'{"brief":true}':  # a runner's poll: the clock, no kinematics
+            with ctx.lock:
+                return {"ok": True, "t": ctx.now(), "clock": ctx.cfg.clock, "fault": sup.fault}
+        with ctx.lock:  # on the sim clock: a consistent picture between two feedbacks
+            msg = sup.state_message(ctx.now())
+        return {"ok": True, **msg, "fault": sup.fault}
+
+    def recent(self, body: bytes) -> dict[str, Any]:
+        """``{}`` or ``{"since": SEQ}``: the kept events (numbered after SEQ), oldest first."""
+        d = decode_json(body) if body.strip() else {}
+        if not isinstance(d, dict) or set(d) - {"since"}:
+            raise InvalidRequestError('expected {} or {"since": SEQ}', field="body")
+        since = d.get("since")
+        if since is not None and (isinstance(since, bool) or not isinstance(since, int)):
+            raise InvalidRequestError("since: expected an event number (integer)", field="since")
+        return {"ok": True, "events": self.ctx.events.recent(since)}

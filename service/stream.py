@@ -1,0 +1,133 @@
+"""The commanded side of the service: the timeline, what was sent of it, and sending.
+
+Setpoints go out up to the lookahead ahead of now, each sample through the last-line
+guard. A splice that starts inside what was already sent rewinds the stream (the drives
+replace those samples from the batch's first timestamp on). On the simulated clock the
+stream refills in batches, and sends nothing while a request is being planned
+(:attr:`held`), so time waits for the plan.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+
+import numpy as np
+import zenoh
+
+from control.kinematics import forward_kinematics
+from planner.ptp import plan_stop
+from planner.trajectory import PlatformState
+from service.context import NodeContext
+from service.guard import Guard
+from service.protocol import encode
+from service.sent import SentHistory
+from service.timeline import Segment, Timeline
+
+log = logging.getLogger("prrs.service")
+
+
+class Stream:
+    """The timeline and the setpoint stream of one service (see the module docstring)."""
+
+    def __init__(self, ctx: NodeContext, publisher: zenoh.Publisher) -> None:
+        self.ctx, self._pub = ctx, publisher
+        self.timeline: Timeline | None = None  # until the first feedback arrives
+        self.guard = Guard(ctx.robot, ctx.cfg.dt)
+        self.sent = SentHistory(ctx.cfg.dt)  # for following error and rewinds
+        self.sent_until = 0.0
+        self.held = 0  # sim clock: requests being planned; nothing more is sent
+        self.epoch = 0  # counts stops: a motion planned across a stop is not started
+        self._seq = 0
+        self._pose_estimate: tuple[np.ndarray, np.ndarray] | None = None
+        #: Where a setpoint the guard refuses is reported (the supervisor's fault_later).
+        self.refused: Callable[[str, str], None] = lambda code, message: None
+
+    def hold_here(self, q: np.ndarray) -> None:
+        """Hold where the sliders ``q`` put the platform (forward kinematics), with nothing
+        planned and nothing sent: at the first feedback, and when taking over from braked
+        drives."""
+        robot, cfg = self.ctx.robot, self.ctx.cfg
+        fk = forward_kinematics(robot, q, self._pose_estimate)
+        self._pose_estimate = (fk.position, fk.rotation)
+        hold = PlatformState(fk.position, fk.rotation, np.zeros(6), np.zeros(6))
+        self.timeline = Timeline(robot, hold, cfg.dt, cfg.model)
+        self.sent_until = -math.inf  # nothing sent: send starts on time from now
+        self.sent.clear()
+        self.guard.rewind(None)
+        log.info("holding at %s", fk.position)
+
+    def commanded_q(self, t: float) -> np.ndarray | None:
+        """The commanded slider positions at time t (see :meth:`SentHistory.commanded_q`)."""
+        with self.ctx.lock:
+            return self.sent.commanded_q(t)
+
+    def send(self, now: float) -> None:
+        """Send the setpoints due up to ``now`` + lookahead that have not gone out yet."""
+        ctx, cfg = self.ctx, self.ctx.cfg
+        with ctx.lock:  # the timeline too: a reset may replace it (see hold_here)
+            tl = self.timeline
+            assert tl is not None
+            if ctx.sim and (self.held or self.sent_until > now + cfg.lookahead / 2):
+                return  # planning (time waits), or enough sent: refill in batches
+            if not self.sent:  # nothing sent since a hold began: start on time
+                self.sent_until = max(self.sent_until, tl.grid(now))
+            for run in tl.samples(self.sent_until, now + cfg.lookahead):
+                problem = self.guard.check(run)
+                if problem is not None:
+                    stopping = tl.segment_at(float(run.t[0]))
+                    if stopping is not None and stopping.motion_id is None:
+                        self.guard.accept_anyway(run)  # a stop goes out regardless
+                    else:
+                        self.refused("guard", f"setpoint refused: {problem}")
+                        return
+                msg = {"seq": self._seq, "samples": run.to_messages(), "motion_id": run.motion_id}
+                self._pub.put(encode(msg))
+                self._seq += 1
+                self.sent_until = float(run.t[-1])
+                self.sent.extend(run)
+                ctx.observe("cmd", msg)
+
+    def splice(self, segments: list[Segment]) -> list[Segment]:
+        """Splice under the lock; returns the segments replaced. Rewinds the stream when the
+        splice starts inside what was already sent."""
+        tl = self.timeline
+        assert tl is not None
+        t0 = segments[0].start
+        replaced = tl.splice(segments)
+        if t0 <= self.sent_until + 1e-9:
+            self.sent_until = t0 - self.ctx.cfg.dt
+            self.guard.rewind(self.sent.rewind(self.sent_until))
+        return replaced
+
+    def splice_stop(self) -> tuple[Segment, list[Segment]] | None:
+        """Plan a jerk-limited stop and splice it as soon as it can start; returns it and
+        the segments it replaced, or None when no attempt was in time (wall clock).
+
+        Takes only the timeline lock, never a command lock: a stop must not wait for a
+        motion being planned (that motion sees the epoch change and is not started)."""
+        ctx, cfg, robot = self.ctx, self.ctx.cfg, self.ctx.robot
+        tl = self.timeline
+        assert tl is not None
+        with ctx.lock:
+            self.epoch += 1
+            if ctx.sim:  # time waits for the plan: start right after what was sent
+                t_start = tl.grid(max(ctx.now(), self.sent_until) + cfg.dt)
+                stop = plan_stop(robot, tl.state_at(t_start), dt=cfg.dt, model=cfg.model)
+                segment = Segment(stop, t_start, None)
+                replaced = self.splice([segment])
+                self.send(ctx.now())
+                return segment, replaced
+        for attempt in range(5):  # each retry allows more time
+            t_start = tl.grid(ctx.now() + cfg.lookahead * (1 + attempt))
+            with ctx.lock:
+                state = tl.state_at(t_start)
+            stop = plan_stop(robot, state, dt=cfg.dt, model=cfg.model)
+            with ctx.lock:
+                if ctx.now() < t_start - cfg.dt:
+                    segment = Segment(stop, t_start, None)
+                    replaced = self.splice([segment])
+                    self.send(ctx.now())
+                    return segment, replaced
+        return None

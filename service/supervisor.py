@@ -1,0 +1,253 @@
+"""The feedback side of the service: what the drives report, and what follows from it.
+
+Every feedback sample is checked against the command interpolated at its time (following
+error), for NaN, and for drives that brake by themselves; feedback that stops coming is
+a fault too. A fault latches, is told as an event and stops the robot (jerk-limited);
+motion is refused until reset. How each motion ended is decided here from the feedback
+(:mod:`service.outcomes`), and so is the state message.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from typing import Any
+
+import numpy as np
+
+from control.errors import PlanningFailedError, PrrsError
+from control.kinematics import forward_kinematics
+from service.context import NodeContext
+from service.outcomes import GoalMonitor
+from service.protocol import pose_dict
+from service.stream import Stream
+from service.timeline import Segment
+
+log = logging.getLogger("prrs.service")
+
+Feedback = tuple[dict[str, Any], float, np.ndarray, np.ndarray]  # msg, t, q, q̇
+
+
+class Supervisor:
+    """Feedback, faults and outcomes of one service (see the module docstring)."""
+
+    def __init__(self, ctx: NodeContext, stream: Stream) -> None:
+        self.ctx, self.stream = ctx, stream
+        self.fault: dict[str, str] | None = None
+        self.goals = GoalMonitor(ctx.robot, ctx.cfg.goal)
+        # (t, q, q̇, service time when it came) of the latest feedback
+        self.feedback: tuple[float, np.ndarray, np.ndarray, float] | None = None
+        self.heard = time.monotonic()  # sim clock: wall time of the drives' latest message
+        self.drives_braked = False  # as the drives last reported (trip on the edge only)
+        # A fault found off the streaming thread, tripped (stop planned) on it:
+        self._pending: tuple[str, str, dict[str, Any]] | None = None
+        self._failed: dict[str, dict[str, str]] = {}  # motion id → why, for a fault's
+        self._stops_pending: list[tuple[float, str]] = []  # (end time, reason) of stops
+        self._pose_estimate: tuple[np.ndarray, np.ndarray] | None = None
+        stream.refused = self.fault_later
+
+    # ---- feedback --------------------------------------------------------------------
+
+    def parse(self, payload: bytes) -> Feedback | None:
+        try:
+            msg = json.loads(payload)
+            q = np.asarray(msg["q"], dtype=float).reshape(6)
+            qd = np.asarray(msg["qd"], dtype=float).reshape(6)
+            t = float(msg["t"])
+        except Exception:
+            log.warning("malformed feedback ignored")
+            return None
+        if not (np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(t)):
+            self.fault_later("feedback_invalid", "feedback holds NaN or inf")
+            return None
+        return msg, t, q, qd
+
+    def take(self, msg: dict[str, Any], t: float, q: np.ndarray, qd: np.ndarray) -> None:
+        braked = bool(msg.get("braked", False))
+        with self.ctx.lock:
+            self.feedback = (t, q, qd, self.ctx.now())
+            if self.stream.timeline is None:
+                self.stream.hold_here(q)
+                if braked:  # e.g. a restart after the old service died mid-motion
+                    self.fault = {
+                        "code": "drives_braked",
+                        "message": "the drives braked before this service started; reset to "
+                        "take over from where they stand",
+                    }
+            elif braked and not self.drives_braked:
+                self.fault_later("drives_braked", "the drives braked by themselves")
+            elif not braked:
+                self._check_following(t, q)
+            self.drives_braked = braked
+        self.ctx.observe("feedback", msg)
+
+    def missing(self) -> bool:
+        """Is the drives' feedback (on the sim clock: any sign of them) missing?"""
+        cfg = self.ctx.cfg
+        if self.ctx.sim:
+            return time.monotonic() - self.heard > cfg.sim_timeout
+        fb = self.feedback
+        return fb is None or self.ctx.now() - fb[3] > cfg.feedback_timeout
+
+    def _check_following(self, t: float, q: np.ndarray) -> None:
+        """Every feedback sample against the setpoint the drives had then: a jump or a
+        push shows in the one sample it happens in, not only if a tick samples it."""
+        q_cmd = self.stream.commanded_q(t)
+        if q_cmd is None or self.fault is not None:
+            return
+        err = np.abs(q - q_cmd)
+        tl = self.stream.timeline
+        seg = tl.segment_at(t) if tl is not None else None
+        if seg is None or seg.motion_id is not None:  # stops are nobody's motion
+            self.goals.note_following(None if seg is None else seg.motion_id, float(err.max()))
+        limit = self.ctx.cfg.following_error_limit
+        if err.max() > limit:
+            i = int(np.argmax(err))
+            self.fault_later(
+                "following_error",
+                f"slider {i + 1} following error {err[i] * 1e3:.2f} mm over {limit * 1e3:.2f} mm",
+                slider=i + 1,
+                error=float(err[i]),
+                at=t,
+                measured=q.tolist(),
+                commanded=q_cmd.tolist(),
+            )
+
+    # ---- faults and stops ------------------------------------------------------------
+
+    def fault_later(self, code: str, message: str, **detail: Any) -> None:
+        """A fault found off the streaming thread: tripped at its next supervision."""
+        if self._pending is None:  # the first cause is the one to report
+            self._pending = (code, message, detail)
+
+    def trip(self, code: str, message: str, **detail: Any) -> None:
+        """Latch a fault and stop (once; further trips while latched are ignored)."""
+        ctx = self.ctx
+        with ctx.lock:
+            if self.fault is not None:
+                return
+            self.fault = {"code": code, "message": message}
+        ctx.emit("fault", None, code=code, message=message, **detail)
+        for event, mid, d in self.goals.resolve(ctx.now(), None, None, event="motion_failed",
+                                                code=code, message=message):  # fmt: skip
+            ctx.emit(event, mid, **d)
+        self.stop(code)
+        tl = self.stream.timeline
+        with ctx.lock:  # motions that end before the stop starts did not end well either
+            ending = (
+                [g.motion_id for g in tl.segments if g.motion_id and not g.was_cut] if tl else []
+            )
+        for mid in ending:
+            self._failed[mid] = {"code": code, "message": f"a fault ({code}) came before it ended"}
+
+    def stop(self, reason: str) -> tuple[float, float]:
+        """A jerk-limited stop from whatever state; returns (start, duration)."""
+        planned = self.stream.splice_stop()
+        if planned is None:  # five late attempts: the drives' watchdog is the backstop
+            raise PlanningFailedError("the stop could not be planned in time")
+        segment, replaced = planned
+        self.replaced(replaced, "stop", segment.start)
+        duration = segment.trajectory.duration
+        self._stops_pending.append((segment.start + duration, reason))
+        return segment.start, duration
+
+    def supervise(self, now: float) -> None:
+        """Trip what was found, and a feedback that stopped coming."""
+        if self._pending is not None:
+            code, message, detail = self._pending
+            self._pending = None
+            self.trip(code, message, **detail)
+        fb, cfg = self.feedback, self.ctx.cfg
+        if self.ctx.sim:
+            silent = time.monotonic() - self.heard
+            if fb is not None and silent > cfg.sim_timeout:
+                self.trip("feedback_lost", f"no feedback or sign of the drives for {silent:.1f} s")
+        elif fb is not None and now - fb[3] > cfg.feedback_timeout:
+            self.trip("feedback_lost", f"no feedback for {now - fb[3]:.3f} s")
+
+    # ---- how motions end -------------------------------------------------------------
+
+    def replaced(self, replaced: list[Segment], by: str, at: float) -> None:
+        """Tell of the motions a splice at ``at`` replaced (cut short, or still settling)."""
+        ctx = self.ctx
+        for seg in replaced:
+            if seg.motion_id is not None:
+                err = self.goals.max_following(seg.motion_id)
+                self.goals.forget(seg.motion_id)
+                ctx.emit("motion_replaced", seg.motion_id, by=by, at=at, max_following_error=err)
+        fb = self.feedback
+        q, qd = (fb[1], fb[2]) if fb is not None else (None, None)
+        for event, mid, detail in self.goals.resolve(
+            ctx.now(), q, qd, event="motion_replaced", by=by, at=at
+        ):
+            ctx.emit(event, mid, **detail)
+
+    def finish(self, now: float) -> None:
+        """Motions whose commanded timeline ended settle; the feedback decides how they
+        end. Stops that ended are told."""
+        ctx, tl = self.ctx, self.stream.timeline
+        assert tl is not None
+        with ctx.lock:
+            done = tl.prune(now)
+        for seg in done:
+            if seg.motion_id in self._failed:
+                why = self._failed.pop(seg.motion_id)
+                err = self.goals.max_following(seg.motion_id)
+                self.goals.forget(seg.motion_id)
+                ctx.emit("motion_failed", seg.motion_id, max_following_error=err, **why)
+            elif seg.motion_id is not None and not seg.was_cut:
+                tr = seg.trajectory
+                final = tr.state(len(tr.t) - 1)
+                target = (final.position, final.rotation)
+                self.goals.settle(seg.motion_id, tr.q[-1], target, seg.end, tr.duration)
+        fb = self.feedback
+        if fb is not None and self.goals.settling and not self.drives_braked:
+            for event, mid, detail in self.goals.check(fb[0], fb[1], fb[2]):
+                ctx.emit(event, mid, **detail)
+                if event == "motion_failed":
+                    self.trip("goal_tolerance", detail["message"], motion_id=mid)
+        for item in [s for s in self._stops_pending if s[0] <= now]:
+            self._stops_pending.remove(item)
+            ctx.emit("stopped", None, reason=item[1], at=item[0])
+
+    # ---- what a person sees ----------------------------------------------------------
+
+    def state_message(self, now: float) -> dict[str, Any]:
+        """The state message: mode, motion and progress, measured pose and errors."""
+        tl, fb = self.stream.timeline, self.feedback
+        mode, motion_id, progress = "idle", None, 0.0
+        q_cmd = None
+        if tl is not None:
+            with self.ctx.lock:
+                seg = tl.segment_at(now)
+                q_cmd = tl.q_at(now)
+            if seg is not None:
+                mode = "moving" if seg.motion_id is not None else "stopping"
+                motion_id = seg.motion_id
+                progress = min(
+                    1.0, max(0.0, (now - seg.start) / max(seg.trajectory.duration, 1e-9))
+                )
+        if self.fault is not None and mode != "stopping":
+            mode = "fault"
+        pose = None
+        if fb is not None:
+            try:
+                fk = forward_kinematics(self.ctx.robot, fb[1], self._pose_estimate)
+                self._pose_estimate = (fk.position, fk.rotation)
+                pose = pose_dict(fk.position, fk.rpy)
+            except PrrsError:
+                pose = None
+        q_cmd_fb = self.stream.commanded_q(fb[0]) if fb is not None else None
+        err = (fb[1] - q_cmd_fb).tolist() if fb is not None and q_cmd_fb is not None else None
+        return {
+            "t": now,
+            "clock": self.ctx.cfg.clock,
+            "mode": mode,
+            "pose": pose,
+            "q_cmd": None if q_cmd is None else q_cmd.tolist(),
+            "q": None if fb is None else fb[1].tolist(),
+            "following_error": err,
+            "motion_id": motion_id,
+            "progress": progress,
+        }
