@@ -8,7 +8,8 @@ Each run starts a fresh stack (`prrs serve --clock sim`, `prrs sim --clock sim`)
 forth for M simulated minutes instead) and prints per run: simulated time, wall time,
 their ratio (target ≥ 3 on this 2-vCPU machine, ≥ 1 under ``slow-host --cpus 0.5``), CPU
 seconds per simulated second of the service tree (with its planner processes) and of the
-drives, resident memory at the start and at the end, and the feedback hash (equal in
+drives, resident memory of the service and the drives processes (not their planner children) at
+the start and at the end, and the feedback hash (equal in
 every run: the determinism witness). The baseline row is the plant alone in this process:
 MuJoCo and the drive model stepping the same simulated time with no network at all.
 """
@@ -86,8 +87,8 @@ def main() -> None:
         print(f"{k + 1:<8} {rep.sim_time:>7.2f} {rep.wall_time:>7.2f} "
               f"{rep.sim_time / rep.wall_time:>9.2f} {base / rep.wall_time:>9.2f} "
               f"{cpu['serve']:>17.3f} {cpu['sim']:>16.3f} "
-              f"{before['serve'].rss * mb:>5.0f}→{after['serve'].rss * mb:<5.0f}   "
-              f"{before['sim'].rss * mb:>4.0f}→{after['sim'].rss * mb:<4.0f}  "
+              f"{before['serve'].rss_main * mb:>5.0f}→{after['serve'].rss_main * mb:<5.0f}   "
+              f"{before['sim'].rss_main * mb:>4.0f}→{after['sim'].rss_main * mb:<4.0f}  "
               f"{rep.feedback_sha256[:16]}")  # fmt: skip
     ratios = [r[1].sim_time / r[1].wall_time for r in rows]
     print(f"{'plant':<8} {sim:>7.2f} {base:>7.2f} {sim / base:>9.2f} {1.0:>9.2f}"
