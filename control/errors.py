@@ -91,7 +91,7 @@ def json_type(v: Any) -> str:
         return "array"
     if isinstance(v, dict):
         return "object"
-    return type(v).__name__
+    return f"non-JSON {type(v).__name__}"  # a caller's own value (not from a body)
 
 
 def is_finite_number(v: Any) -> bool:
