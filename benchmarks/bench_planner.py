@@ -169,16 +169,27 @@ def paired(
 ) -> tuple[float, float]:
     """Medians [s] of ``fn`` and ``base``, run alternately (a shared machine's load then
     weighs on both alike, and the ratio keeps)."""
-    a, b = [], []
+    a, b, _ = paired_cpu(fn, base, repeat)
+    return a, b
+
+
+def paired_cpu(
+    fn: Callable[[], object], base: Callable[[], object], repeat: int
+) -> tuple[float, float, float]:
+    """:func:`paired`, and the ratio of the medians of this process's CPU time (the work
+    done, which other jobs on a shared machine do not stretch as they do wall time)."""
+    a, b, ca, cb = [], [], [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         base()
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         a.append(t1 - t0)
         b.append(t2 - t1)
-    return statistics.median(a), statistics.median(b)
+        ca.append(c1 - c0)
+        cb.append(c2 - c1)
+    return statistics.median(a), statistics.median(b), statistics.median(ca) / statistics.median(cb)
 
 
 def stop_and_go(robot: Robot, wps: list[Pose]) -> float:
@@ -337,13 +348,17 @@ def main() -> None:
     for name, target in ((WAVE, 5.0), (ZIGZAG, 10.0)):
         wps = paths[name]
         alone = toppra_alone(robot, wps)
-        t_plan, t_alone = paired(lambda w=wps: plan_path_detailed(robot, w), alone, args.repeat)  # type: ignore[misc]
+        t_plan, t_alone, cpu = paired_cpu(
+            lambda w=wps: plan_path_detailed(robot, w),  # type: ignore[misc]
+            alone,
+            args.repeat,
+        )
         n = len(plan_path_detailed(robot, wps).trajectory.t)
         print(f"{name}, force limits, {n} samples")
         print(f"    {'toppra alone (baseline)':<52} {t_alone * 1e3:8.1f} ms   1.0x")
         print(
             f"    {'plan_path':<52} {t_plan * 1e3:8.1f} ms {t_plan / t_alone:5.1f}x "
-            f"(target <= {target:g}x)"
+            f"(target <= {target:g}x; CPU time {cpu:.1f}x)"
         )
         for stage, sec in stages(robot, wps, args.repeat).items():
             print(f"    {'  ' + stage:<52} {sec * 1e3:8.1f} ms {sec / t_alone:5.1f}x")
@@ -359,7 +374,7 @@ def main() -> None:
     ptp = plan_ptp(robot, start, b, speed=hi)
     assert ptp.limits.ok
     x = np.column_stack([ptp.position, ptp.rpy])
-    t_ptp, t_np = paired(
+    t_ptp, t_np, cpu = paired_cpu(
         lambda: plan_ptp(robot, start, b, speed=hi),
         lambda: plain_sliders_and_jacobian(robot, x),
         max(args.repeat, 31),
@@ -368,7 +383,7 @@ def main() -> None:
     print(f"    {'plain numpy sliders + Jacobian (baseline)':<52} {t_np * 1e3:8.1f} ms   1.0x")
     print(
         f"    {'plan_ptp: ruckig, map and check every sample':<52} {t_ptp * 1e3:8.1f} ms "
-        f"{t_ptp / t_np:5.1f}x (target <= 3x)"
+        f"{t_ptp / t_np:5.1f}x (target <= 3x; CPU time {cpu:.1f}x)"
     )
     if t_ptp / t_np > 3.0:
         misses.append(f"(c) 2 s point-to-point: {t_ptp / t_np:.1f}x plain numpy")
