@@ -6,16 +6,34 @@ the tables printed for people; ``--json`` output stays SI whatever the flags.
 
 from __future__ import annotations
 
-import argparse
-import json
+import signal
 import sys
-from collections.abc import Sequence
-from typing import Any
 
-import numpy as np
 
-from control import PrrsError, forward_kinematics, inverse_kinematics, load_robot, matrix_from_rpy
-from control.kinematics import IKResult, require_reachable
+def _quit(signum: int, frame: object) -> None:
+    sys.exit(128 + signum)
+
+
+# A Ctrl-C or SIGTERM while the imports below run (about a second) ends the process quietly;
+# main() then turns both into KeyboardInterrupt, which unwinds and is caught there.
+signal.signal(signal.SIGINT, _quit)
+signal.signal(signal.SIGTERM, _quit)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from control import (  # noqa: E402
+    PrrsError,
+    forward_kinematics,
+    inverse_kinematics,
+    load_robot,
+    matrix_from_rpy,
+)
+from control.kinematics import IKResult, require_reachable  # noqa: E402
 
 
 def _add_units(p: argparse.ArgumentParser) -> None:
@@ -297,10 +315,21 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # SIGTERM unwinds like a Ctrl-C (the finally blocks close sessions, recorders and
+    # children) until a command that waits for a signal installs its own handlers; neither
+    # prints a traceback.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:
+        return 130
     except (PrrsError, TimeoutError) as exc:
         if not isinstance(exc, PrrsError):
             exc = PrrsError(str(exc))

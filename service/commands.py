@@ -67,6 +67,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 goal=GoalTolerance(position=args.goal_tolerance, time=args.goal_time),
             )
             svc = MotionService(robot, session, args.robot_id, cfg, observers=observers)
+            if recorder is not None:  # time 0 of the recording is now on the service clock
+                recorder.set_clock(svc.now)
             freeze_heap()
             svc.start()
             if recorder is not None:  # queued from the first message on; its writer
@@ -194,7 +196,7 @@ def _target_body(args: argparse.Namespace) -> dict[str, Any]:
 def _file_body(path: str) -> dict[str, Any]:
     try:
         body = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, RecursionError) as exc:
         raise InvalidRequestError(f"{path}: {exc}") from None
     if isinstance(body, dict) and "kind" not in body and "waypoints" in body:
         body = {"kind": "path", **body}
@@ -408,7 +410,7 @@ def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
         p.add_argument(
             "--rpy", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("R", "P", "Y")
         )
-        p.add_argument("--speed", type=float, default=1.0, help="scale on the limits, (0, 1]")
+        p.add_argument("--speed", type=float, default=1.0, help="scale on the limits, [0.01, 1]")
         p.add_argument("--tag")
         p.add_argument("--no-wait", action="store_true", help="return once accepted")
     p = net("path", "a smooth path through waypoints from a JSON file", cmd_path)

@@ -193,7 +193,7 @@ class MotionService:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:
             who = json.loads(sample.payload.to_bytes()).get("who")
-        except (ValueError, AttributeError):
+        except (ValueError, AttributeError, RecursionError):
             return
         if who == "drives":
             self.supervisor.heard = time.monotonic()

@@ -29,6 +29,7 @@ import dataclasses
 import json
 import multiprocessing
 import pickle
+import signal
 import threading
 import time
 from collections import OrderedDict
@@ -43,13 +44,15 @@ from control.robot import Robot
 from planner.plan import plan
 from planner.request import MotionRequest, parse_request
 from planner.trajectory import PlatformState, Trajectory
-from service.realtime import die_with_parent, freeze_heap, set_nice
+from service.realtime import children_ignore_sigint, die_with_parent, freeze_heap, set_nice
 
 _worker: tuple[Robot, float, str] | None = None  # (robot, dt, model) of this worker
 
 
 def _initialize(robot: Robot, dt: float, model: str, nice: int) -> None:
     global _worker
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service's to handle (a restart from
+    # a thread other than the main one starts the worker without children_ignore_sigint)
     die_with_parent()
     set_nice(nice)  # below the service and its streaming thread, which run at -15
     _worker = (robot, dt, model)
@@ -137,7 +140,9 @@ class PlannerProcess:
             initializer=_initialize,
             initargs=self._args,
         )
-        pool.submit(_ready).result()  # started and warmed up before the first request
+        with children_ignore_sigint():  # a Ctrl-C is the service's: it shuts the pool down
+            ready = pool.submit(_ready)  # starts the worker process
+        ready.result()  # started and warmed up before the first request
         return pool
 
     def plan(self, request: MotionRequest, start: PlatformState) -> Trajectory:

@@ -8,11 +8,14 @@ best effort: without the privilege (root) it does nothing, and the timing measur
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import gc
 import os
 import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 _PR_SET_PDEATHSIG = 1
 _PR_SET_TIMERSLACK = 29
@@ -29,6 +32,26 @@ def die_with_parent() -> None:
     """In a child: get SIGTERM when the parent dies, so a killed service or a crashed test
     leaves no orphaned process running."""
     _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+
+
+@contextlib.contextmanager
+def children_ignore_sigint() -> Iterator[None]:
+    """Processes started inside ignore SIGINT for life (an ignored signal stays ignored
+    across exec, and Python then installs no KeyboardInterrupt handler): a Ctrl-C to the
+    process group is the parent's to handle, and the parent stops its children. A SIGINT to
+    the parent meanwhile is not lost: it is blocked while ignored (Linux keeps a blocked
+    signal pending whatever its disposition) and delivered on the way out. Only the main
+    thread may change dispositions; from other threads children start as usual."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def set_nice(value: int) -> None:

@@ -135,11 +135,14 @@ class SimRun:
             time.sleep(0.001)
 
     def _recorded(self, t: float) -> bool:
-        """With ``record``: the stack's recorder has the feedback up to ``t`` too."""
+        """With ``record``: the stack's recorder has the feedback and the setpoints up to
+        ``t`` too."""
         if not self.stack.record:
             return True
-        with self.stack._lock:
-            return bool(self.stack.feedback) and self.stack.feedback[-1]["t"] >= t - 1e-9
+        st = self.stack
+        with st._lock:  # the setpoints come on another link than the feedback: both
+            fed = bool(st.feedback) and st.feedback[-1]["t"] >= t - 1e-9
+            return fed and bool(st.cmd) and st.cmd[-1]["samples"][-1]["t"] >= t - 1e-9
 
     def advance(self, dt: float) -> None:
         self.run_until(self.t + dt)

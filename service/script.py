@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from control.errors import InvalidRequestError
+from control.errors import InvalidRequestError, is_finite_number
 
 #: Steps in one script at most (a 10-minute script of 1 s moves has 600).
 MAX_STEPS = 100_000
@@ -36,7 +36,7 @@ class Step:
 
 
 def _time(value: Any, where: str, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_finite_number(value):
         raise InvalidRequestError(f"{where}: {name} must be a number of seconds", field=name)
     if value < 0:
         raise InvalidRequestError(f"{where}: {name} is negative ({value:g} s)", field=name)
@@ -97,12 +97,10 @@ def parse_script(data: Any) -> list[Step]:
 def load_script(path: str | Path) -> list[Step]:
     """Read and validate a script file."""
     try:
-        text = Path(path).read_text()
+        data = json.loads(Path(path).read_text())
     except OSError as exc:
         raise InvalidRequestError(f"script {path}: {exc.strerror}", field="script") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (ValueError, RecursionError) as exc:  # bad JSON, bad UTF-8, absurd nesting
         raise InvalidRequestError(
             f"script {path}: not valid JSON ({exc})", field="script"
         ) from None

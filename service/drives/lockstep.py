@@ -29,10 +29,11 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from control.errors import InvalidRequestError, PrrsError
+from control.errors import InvalidRequestError, PrrsError, is_finite_number
 from control.plant import DriveSamples, MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
+from planner.request import decode_json
 from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
 from service.protocol import encode, error_reply, keys
 
@@ -144,7 +145,7 @@ class LockstepDrives:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:
             who = json.loads(sample.payload.to_bytes()).get("who")
-        except (ValueError, AttributeError):
+        except (ValueError, AttributeError, RecursionError):
             return
         if who == "service":
             with self._cond:
@@ -155,7 +156,7 @@ class LockstepDrives:
         changes nothing; every reply reports where the drives are."""
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
-            body = json.loads(raw) if raw.strip() else {}
+            body = decode_json(raw) if raw.strip() else {}
             if not isinstance(body, dict) or set(body) - {"until", "wait"}:
                 raise InvalidRequestError(
                     'expected {"until": T | null, "wait": bool} (all optional)', field="body"
@@ -167,14 +168,16 @@ class LockstepDrives:
                     until = body["until"]
                     if until is None:
                         self._until = math.inf
-                    elif isinstance(until, int | float) and not isinstance(until, bool):
-                        if not math.isfinite(until) or until < 0:
+                    elif is_finite_number(until):
+                        if until < 0:
                             raise InvalidRequestError(
                                 f"until: got {until!r}; expected a time ≥ 0 [s]", field="until"
                             )
                         self._until = float(until)
                     else:
-                        raise InvalidRequestError("until: expected a number or null", field="until")
+                        raise InvalidRequestError(
+                            "until: expected a number ≥ 0 or null", field="until"
+                        )
                     self._cond.notify_all()
                 reply = self._report()
         except (PrrsError, ValueError) as exc:

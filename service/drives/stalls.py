@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections import deque
@@ -37,7 +38,7 @@ from multiprocessing.connection import Connection
 import numpy as np
 from numpy.typing import NDArray
 
-from service.realtime import die_with_parent
+from service.realtime import children_ignore_sigint, die_with_parent
 
 #: A gap of the witness's 1 ms sleep loop beyond this [s] is reported as a stall.
 THRESHOLD = 0.003
@@ -45,6 +46,7 @@ THRESHOLD = 0.003
 
 def _witness(conn: Connection, cpu: int, period: float, threshold: float) -> None:
     """The witness loop (child process on one CPU): sleep ``period``, report longer gaps."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # its parent's to handle; it dies with it
     die_with_parent()
     os.sched_setaffinity(0, {cpu})
     try:
@@ -87,8 +89,9 @@ class StallWitness:
             )
             for cpu in sorted(os.sched_getaffinity(0))
         ]
-        for proc in self._procs:
-            proc.start()
+        with children_ignore_sigint():
+            for proc in self._procs:
+                proc.start()
         theirs.close()
         self._conn = ours
         self._memory = memory
