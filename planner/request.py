@@ -4,12 +4,22 @@ Protocol v1 (SI units):
 
 - ``{"kind": "ptp", "target": POSE, "speed": 0..1, "tag": str, "start": POSE}``
 - ``{"kind": "path", "waypoints": [POSE, ...], "speed": ..., "tag": ..., "start": POSE}``
+- ``{"kind": "trajectory", "times": [0, t1, ...], "poses": [POSE, ...], "tag": ..., "start":
+  POSE}``: the poses at the times (:mod:`planner.timed`; no ``speed``: the timing is the user's)
+
+Every kind also takes ``"tool": POSE`` (the tool frame in platform coordinates, its origin
+the pivot point) and ``"work": POSE`` (the work frame in base coordinates); ``target``,
+``waypoints`` and ``poses`` are then the tool frame's pose in the work frame
+(:mod:`planner.frames`). A ptp move may be ``"relative": true``: its ``target`` is then a
+displacement of the tool frame in work axes from the commanded pose at the move's start.
 
 POSE = ``{"position": [x, y, z], "rpy": [r, p, y]}``. ``speed`` (default 1, at least
 :data:`MIN_SPEED`) scales the platform limits as a time scale; ``tag`` (a string) is echoed
 back; ``start`` (offline planning only, default home) is the rest pose the plan starts
 from. Anything else, a wrong type, NaN or infinity, too many waypoints or too large a body
-is an ``invalid_request`` naming the field (``details["field"]``).
+is an ``invalid_request`` naming the field (``details["field"]``). A body may have at most
+:data:`MAX_BODY_BYTES`, a trajectory's :data:`MAX_TRAJECTORY_BODY_BYTES` (room for
+:data:`planner.timed.MAX_POSES` poses written out in full precision, ~160 bytes each).
 
 The validation is total: whatever JSON value stands in any place of the body, at any depth
 (a list or an object where a string or a number belongs, ``null``, a boolean, a number of
@@ -25,38 +35,70 @@ from typing import Any
 
 from control.errors import InvalidRequestError, describe, is_finite_number
 from control.pose import Pose
+from planner.soft_limits import SoftLimits
 
 MAX_WAYPOINTS = 64
 MAX_BODY_BYTES = 64 * 1024
+#: A timed trajectory's body: 100,000 poses of ~160 bytes (17 significant digits) and their
+#: times fit twice over. Only a body whose kind is "trajectory" may exceed MAX_BODY_BYTES.
+MAX_TRAJECTORY_BODY_BYTES = 32 * 1024 * 1024
+#: At most this many times and poses in a timed trajectory (planner.timed.MAX_POSES).
+MAX_POSES = 100_000
 MAX_TAG_LENGTH = 200
 #: The slowest speed: 1/100 of the limits' time scale (a 1 cm move then takes ~25 s; at
 #: 1e-3 it took 252 s and 250,000 samples to plan, below 1e-6 ruckig fails).
 MIN_SPEED = 0.01
-_KINDS = {"ptp": {"target"}, "path": {"waypoints"}}
-_COMMON = {"kind", "speed", "tag", "start"}
+_KINDS = {"ptp": {"target", "relative"}, "path": {"waypoints"}, "trajectory": {"times", "poses"}}
+_COMMON = {"kind", "speed", "tag", "start", "tool", "work"}
 
 
 @dataclass(frozen=True)
 class MotionRequest:
     """A validated motion request."""
 
-    kind: str  # "ptp" or "path"
+    kind: str  # "ptp", "path" or "trajectory"
     target: Pose | None
     waypoints: tuple[Pose, ...]
     speed: float
     tag: str | None
     start: Pose | None
+    tool: Pose | None = None  # g_pt, tool frame in platform coordinates [m, rad]
+    work: Pose | None = None  # g_bw, work frame in base coordinates [m, rad]
+    relative: bool = False  # ptp: target is a displacement (Δp, Δrpy) in work axes
+    times: tuple[float, ...] = ()  # trajectory: [s], t0 = 0
+    poses: tuple[Pose, ...] = ()  # trajectory: tool in the work frame at each time
+    #: Set by the service from its config, never by a body: the box every sample keeps.
+    soft_limits: SoftLimits | None = None
 
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"kind": self.kind, "speed": self.speed}
+    def to_dict(self, *, poses: bool = True) -> dict[str, Any]:
+        """The request as a body (plus ``soft_limits`` when set). ``poses=False`` leaves
+        out a trajectory's times and poses (for events: up to megabytes) and says how many
+        there were (``"n_poses"``)."""
+        out: dict[str, Any] = {"kind": self.kind}
+        if self.kind != "trajectory":
+            out["speed"] = self.speed
         if self.target is not None:
             out["target"] = self.target.to_dict()
+        if self.relative:
+            out["relative"] = True
         if self.waypoints:
             out["waypoints"] = [w.to_dict() for w in self.waypoints]
+        if self.kind == "trajectory":
+            if poses:
+                out["times"] = list(self.times)
+                out["poses"] = [p.to_dict() for p in self.poses]
+            else:
+                out["n_poses"] = len(self.poses)
+        if self.tool is not None:
+            out["tool"] = self.tool.to_dict()
+        if self.work is not None:
+            out["work"] = self.work.to_dict()
         if self.tag is not None:
             out["tag"] = self.tag
         if self.start is not None:
             out["start"] = self.start.to_dict()
+        if self.soft_limits is not None:
+            out["soft_limits"] = self.soft_limits.to_dict()
         return out
 
 
@@ -94,15 +136,34 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
     Raises :class:`~control.errors.InvalidRequestError` and nothing else; its
     ``details["field"]`` names the first field found wrong (``body`` for the whole).
     """
-    d = body if isinstance(body, dict) else decode_json(body)
+    size = 0
+    if isinstance(body, dict):
+        d: Any = body
+    else:
+        if isinstance(body, str):
+            size = len(body.encode("utf-8", "surrogatepass"))
+        elif isinstance(body, bytes | bytearray | memoryview):
+            size = memoryview(body).nbytes
+        try:
+            d = decode_json(body, max_bytes=MAX_TRAJECTORY_BODY_BYTES)
+        except InvalidRequestError:
+            if size > MAX_BODY_BYTES:
+                _oversized(size)
+            raise
     if not isinstance(d, dict):
+        if size > MAX_BODY_BYTES:
+            _oversized(size)
         raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}", field="body")
     kind = d.get("kind")
     if not isinstance(kind, str) or kind not in _KINDS:
+        if size > MAX_BODY_BYTES:
+            _oversized(size)
         raise InvalidRequestError(
             f"kind: got {describe(kind)}; expected one of {sorted(_KINDS)}", field="kind"
         )
-    allowed = _COMMON | _KINDS[kind]
+    if size > MAX_BODY_BYTES and kind != "trajectory":
+        _oversized(size)
+    allowed = (_COMMON - ({"speed"} if kind == "trajectory" else set())) | _KINDS[kind]
     unknown = sorted(str(k) for k in d if k not in allowed)
     if unknown:
         raise InvalidRequestError(
@@ -129,12 +190,23 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
                 field="start",
             )
         start = Pose.from_dict(d["start"], "start")
+    tool = Pose.from_dict(d["tool"], "tool") if "tool" in d else None
+    work = Pose.from_dict(d["work"], "work") if "work" in d else None
+    relative = d.get("relative", False)
+    if not isinstance(relative, bool):
+        raise InvalidRequestError(
+            f"relative: got {describe(relative)}; expected true or false", field="relative"
+        )
     target: Pose | None = None
     waypoints: tuple[Pose, ...] = ()
+    times: tuple[float, ...] = ()
+    poses: tuple[Pose, ...] = ()
     if kind == "ptp":
         if "target" not in d:
             raise InvalidRequestError("target: missing", field="target")
         target = Pose.from_dict(d["target"], "target")
+    elif kind == "trajectory":
+        times, poses = _timed(d)
     else:
         w = d.get("waypoints")
         if not isinstance(w, list) or not 1 <= len(w) <= MAX_WAYPOINTS:
@@ -144,4 +216,42 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
                 field="waypoints",
             )
         waypoints = tuple(Pose.from_dict(p, f"waypoints[{i}]") for i, p in enumerate(w))
-    return MotionRequest(kind, target, waypoints, float(speed), tag, start)
+    return MotionRequest(kind, target, waypoints, float(speed), tag, start, tool, work,
+                         relative, times, poses)  # fmt: skip
+
+
+def _oversized(size: int) -> None:
+    raise InvalidRequestError(
+        f"body: {size} bytes, over the limit of {MAX_BODY_BYTES} (only a trajectory may "
+        f"have up to {MAX_TRAJECTORY_BODY_BYTES})",
+        field="body",
+        size=size,
+    )
+
+
+def _timed(d: dict[str, Any]) -> tuple[tuple[float, ...], tuple[Pose, ...]]:
+    """A trajectory's ``times`` and ``poses``: as many of each, 2 to :data:`MAX_POSES`,
+    finite numbers and poses (the grid, t0 = 0 and the order are checked by
+    :func:`planner.timed.grid_indices` when it is planned)."""
+    t = d.get("times")
+    if not isinstance(t, list) or not 2 <= len(t) <= MAX_POSES:
+        raise InvalidRequestError(
+            f"times: expected an array of 2 to {MAX_POSES} times [s], got "
+            + (f"{len(t)}" if isinstance(t, list) else describe(t)),
+            field="times",
+        )
+    for i, x in enumerate(t):
+        if not is_finite_number(x):
+            raise InvalidRequestError(
+                f"times[{i}]: expected a finite number [s], got {describe(x)}",
+                field=f"times[{i}]",
+            )
+    p = d.get("poses")
+    if not isinstance(p, list) or len(p) != len(t):
+        raise InvalidRequestError(
+            f"poses: expected an array of {len(t)} poses (one per time), got "
+            + (f"{len(p)}" if isinstance(p, list) else describe(p)),
+            field="poses",
+        )
+    poses = tuple(Pose.from_dict(x, f"poses[{i}]") for i, x in enumerate(p))
+    return tuple(float(x) for x in t), poses

@@ -14,11 +14,14 @@ from control import InvalidRequestError
 from control.errors import json_type
 from planner.request import (
     MAX_BODY_BYTES,
+    MAX_POSES,
     MAX_TAG_LENGTH,
+    MAX_TRAJECTORY_BODY_BYTES,
     MAX_WAYPOINTS,
     MIN_SPEED,
     parse_request,
 )
+from planner.soft_limits import SoftLimits
 
 POSE = {"position": [0.0, 0.05, -0.12], "rpy": [0.0, 0.0, 0.02]}
 
@@ -85,6 +88,78 @@ def test_oversized_body_and_too_many_waypoints_are_refused() -> None:
     body = {"kind": "path", "waypoints": [POSE] * (MAX_WAYPOINTS + 1)}
     with pytest.raises(InvalidRequestError, match=str(MAX_WAYPOINTS)):
         parse_request(body)
+
+
+def test_frames_relative_moves_and_timed_trajectories_parse() -> None:
+    """tool, work, relative and a trajectory's times and poses reach the request; a
+    trajectory takes no speed; relative is a ptp's only; soft limits come from no body."""
+    r = parse_request({"kind": "ptp", "target": POSE, "relative": True, "tool": POSE})
+    assert r.relative and r.tool is not None and r.work is None
+    assert r.to_dict()["relative"] is True and r.to_dict()["tool"] == POSE
+    body = {"kind": "trajectory", "times": [0, 0.5], "poses": [POSE, POSE], "work": POSE}
+    r = parse_request(json.dumps(body))
+    assert r.times == (0.0, 0.5) and len(r.poses) == 2 and r.work is not None
+    assert r.to_dict(poses=False) == {"kind": "trajectory", "n_poses": 2, "work": POSE}
+    assert parse_request(r.to_dict()).to_dict() == r.to_dict()
+    for bad, field in (
+        ({**body, "speed": 0.5}, "speed"),
+        ({**body, "relative": True}, "relative"),
+        ({"kind": "path", "waypoints": [POSE], "relative": False}, "relative"),
+        ({"kind": "ptp", "target": POSE, "relative": 1}, "relative"),
+        ({"kind": "ptp", "target": POSE, "soft_limits": None}, "soft_limits"),
+        ({**body, "poses": [POSE]}, "poses"),
+        ({**body, "times": [0]}, "times"),
+        ({**body, "times": [0, True]}, "times[1]"),
+        ({**body, "poses": [POSE, {"position": [0, 0]}]}, "poses[1].position"),
+    ):
+        with pytest.raises(InvalidRequestError) as err:
+            parse_request(bad)
+        assert err.value.details["field"] == field, err.value.message
+
+
+def test_a_trajectory_of_the_most_poses_fits_its_body_limit() -> None:
+    """100,000 poses in full precision fit MAX_TRAJECTORY_BODY_BYTES; another kind's body
+    over MAX_BODY_BYTES is still refused, and a trajectory of more poses too."""
+    import planner.timed
+
+    assert MAX_POSES == planner.timed.MAX_POSES
+    x = 0.123456789012345678
+    pose = {"position": [x, -x, -x], "rpy": [x / 7, -x / 7, x / 3]}
+    dt = 0.001
+    body = {"kind": "trajectory", "times": [round(k * dt, 3) for k in range(MAX_POSES)],
+            "poses": [pose] * MAX_POSES, "tool": pose, "work": pose}  # fmt: skip
+    raw = json.dumps(body).encode()
+    assert MAX_BODY_BYTES < len(raw) < MAX_TRAJECTORY_BODY_BYTES / 1.5
+    assert len(parse_request(raw).poses) == MAX_POSES
+    big = json.dumps(
+        {"kind": "path", "waypoints": [POSE], "tag": "x" * 100, "pad": " " * MAX_BODY_BYTES}
+    )
+    with pytest.raises(InvalidRequestError, match="only a trajectory") as err:
+        parse_request(big)
+    assert err.value.details["field"] == "body"
+    over = {**body, "times": [*body["times"], 100.0], "poses": [pose] * (MAX_POSES + 1)}
+    with pytest.raises(InvalidRequestError) as err:
+        parse_request(json.dumps(over))
+    assert err.value.details["field"] == "times"
+
+
+@pytest.mark.parametrize(
+    ("value", "field"),
+    [
+        (5, "soft_limits"),
+        ([], "soft_limits"),
+        ({"min": [0] * 6}, "soft_limits.max"),
+        ({"min": [0] * 6, "max": [1] * 6, "x": 1}, "soft_limits.x"),
+        ({"min": [0] * 5, "max": [1] * 6}, "soft_limits.min"),
+        ({"min": [0] * 6, "max": [1, 1, "1", 1, 1, 1]}, "soft_limits.max[2]"),
+        ({"min": [0] * 6, "max": [1, 1, 1, 1, None, 1]}, "soft_limits.max[4]"),
+        ({"min": [0, 2, 0, 0, 0, 0], "max": [1] * 6}, "soft_limits.min[1]"),
+    ],
+)
+def test_soft_limits_are_validated_naming_the_field(value: Any, field: str) -> None:
+    with pytest.raises(InvalidRequestError) as err:
+        SoftLimits.from_value(value)
+    assert err.value.details["field"] == field, err.value.message
 
 
 def test_service_requests_may_not_carry_a_start_pose() -> None:
@@ -164,12 +239,21 @@ def poses(draw: st.DrawFn) -> dict[str, Any]:
 @st.composite
 def valid_bodies(draw: st.DrawFn) -> dict[str, Any]:
     """A valid request (offline: it may carry a start pose), every optional field maybe."""
-    body: dict[str, Any] = {"kind": draw(st.sampled_from(["ptp", "path"]))}
+    body: dict[str, Any] = {"kind": draw(st.sampled_from(["ptp", "path", "trajectory"]))}
     if body["kind"] == "ptp":
         body["target"] = draw(poses())
-    else:
+        if draw(st.booleans()):
+            body["relative"] = draw(st.booleans())
+    elif body["kind"] == "path":
         body["waypoints"] = draw(st.lists(poses(), min_size=1, max_size=4))
-    if draw(st.booleans()):
+    else:
+        n = draw(st.integers(2, 4))
+        body["times"] = [0.0] + [draw(st.floats(0.001, 10.0)) for _ in range(n - 1)]
+        body["poses"] = [draw(poses()) for _ in range(n)]
+    for frame in ("tool", "work"):
+        if draw(st.booleans()):
+            body[frame] = draw(poses())
+    if body["kind"] != "trajectory" and draw(st.booleans()):
         body["speed"] = draw(st.floats(MIN_SPEED, 1.0) | st.just(1))
     if draw(st.booleans()):
         body["tag"] = draw(st.text(max_size=MAX_TAG_LENGTH))
@@ -198,8 +282,8 @@ def field_of(path: Path) -> str:
     if not path:
         return "body"
     head, rest = path[0], path[1:]
-    if head == "waypoints" and rest:
-        head, rest = f"waypoints[{rest[0]}]", rest[1:]
+    if head in ("waypoints", "poses", "times") and rest:
+        head, rest = f"{head}[{rest[0]}]", rest[1:]
     return f"{head}.{rest[0]}" if rest else str(head)
 
 
