@@ -17,6 +17,7 @@ $(BIN)/python:
 
 $(VENV)/.installed: pyproject.toml constraints.txt | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
+	$(BIN)/python -m planner.warm_up  # numba compiles here once, not in the first service
 	touch $@
 
 # Rebuild constraints.txt: every package a fresh install of '.[dev]' brings, pinned for the

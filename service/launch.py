@@ -168,7 +168,7 @@ class LocalStack:
         p.send_signal(sig)
         p.wait(timeout=10)
 
-    def wait_ready(self, timeout: float = 30.0) -> dict[str, Any]:
+    def wait_ready(self, timeout: float = 90.0) -> dict[str, Any]:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             dead = [w for w, p in self.procs.items() if p.poll() is not None]
