@@ -115,6 +115,31 @@ def run_demo(robot: Robot, out: Path, *, clock: str = "sim", settle: float = 0.5
     return DemoRun(results, "wall", wall, wall)
 
 
+def _result(
+    name: str,
+    reply: dict[str, Any],
+    end: dict[str, Any],
+    target: Pose,
+    true_pose: tuple[np.ndarray, np.ndarray],
+    peak_force: float,
+    max_following_error: float,
+) -> MotionResult:
+    """One row of the table (and a line of progress)."""
+    p, R = true_pose
+    print(f"  {name}: {end['event']} ({reply['duration']:.3f} s)", flush=True)
+    return MotionResult(
+        name=name,
+        motion_id=reply["motion_id"],
+        duration=reply["duration"],
+        binding_limit=reply["binding_limit"],
+        peak_force=peak_force,
+        max_following_error=max_following_error,
+        final_position_error=float(np.linalg.norm(p - np.asarray(target.position))),
+        final_angle_error=float(np.linalg.norm(log_so3(R @ target.rotation.T))),
+        ended=end["event"],
+    )
+
+
 def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
     out.mkdir(parents=True, exist_ok=True)
     rrd = out / "demo.rrd"
@@ -128,22 +153,10 @@ def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
             reply = run.client.request("motion", body)
             end = run.wait(reply["motion_id"], end=reply["starts_at"] + reply["duration"])
             run.advance(settle)
-            p, R = run.true_pose()
             ratio = reply.get("limit_ratios", {}).get("slider_force", 0.0)
-            results.append(
-                MotionResult(
-                    name=name,
-                    motion_id=reply["motion_id"],
-                    duration=reply["duration"],
-                    binding_limit=reply["binding_limit"],
-                    peak_force=float(ratio) * robot.limits.slider.force,
-                    max_following_error=float(end["detail"].get("max_following_error") or 0.0),
-                    final_position_error=float(np.linalg.norm(p - np.asarray(target.position))),
-                    final_angle_error=float(np.linalg.norm(log_so3(R @ target.rotation.T))),
-                    ended=end["event"],
-                )
-            )
-            print(f"  {name}: {end['event']} ({reply['duration']:.3f} s)", flush=True)
+            peak = float(ratio) * robot.limits.slider.force
+            err = float(end["detail"].get("max_following_error") or 0.0)
+            results.append(_result(name, reply, end, target, run.true_pose(), peak, err))
             if end["event"] != "motion_finished":
                 break
         sim, wall = run.t - t0, time.monotonic() - began
@@ -165,21 +178,7 @@ def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> list[MotionRes
             end = stack.client.wait(reply["motion_id"], timeout=60)
             time.sleep(settle)
             peak, err = _measure(stack, reply, reply["starts_at"] + reply["duration"])
-            p, R = stack.true_pose()
-            results.append(
-                MotionResult(
-                    name=name,
-                    motion_id=reply["motion_id"],
-                    duration=reply["duration"],
-                    binding_limit=reply["binding_limit"],
-                    peak_force=peak,
-                    max_following_error=err,
-                    final_position_error=float(np.linalg.norm(p - np.asarray(target.position))),
-                    final_angle_error=float(np.linalg.norm(log_so3(R @ target.rotation.T))),
-                    ended=end["event"],
-                )
-            )
-            print(f"  {name}: {end['event']} ({reply['duration']:.3f} s)", flush=True)
+            results.append(_result(name, reply, end, target, stack.true_pose(), peak, err))
             if end["event"] != "motion_finished":
                 break
     finally:
