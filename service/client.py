@@ -58,7 +58,17 @@ _ERRORS: dict[str, type[PrrsError]] = {
 _ENDINGS = {"motion_finished", "motion_failed", "motion_replaced", "fault"}
 
 
-def _pose(p: Pose | dict[str, Any] | Sequence[float]) -> dict[str, Any]:
+PoseLike = Pose | dict[str, Any] | Sequence[float]
+
+
+def _frames(body: dict[str, Any], tool: PoseLike | None, work: PoseLike | None) -> None:
+    if tool is not None:
+        body["tool"] = _pose(tool)
+    if work is not None:
+        body["work"] = _pose(work)
+
+
+def _pose(p: PoseLike) -> dict[str, Any]:
     if isinstance(p, Pose):
         return p.to_dict()
     if isinstance(p, dict):
@@ -107,10 +117,19 @@ class Client:
 
     # ---- requests --------------------------------------------------------------------
 
-    def request(self, name: str, body: dict[str, Any] | bytes | None = None) -> dict[str, Any]:
-        """One query to ``{ns}/<name>``; returns the reply or raises its typed error."""
+    def request(
+        self,
+        name: str,
+        body: dict[str, Any] | bytes | None = None,
+        *,
+        timeout: float | None = None,
+    ) -> dict[str, Any]:
+        """One query to ``{ns}/<name>``; returns the reply or raises its typed error.
+        ``timeout`` [s] overrides the client's for this query (a long timed trajectory
+        takes seconds to send and plan)."""
         payload = body if isinstance(body, bytes) else json.dumps(body or {}).encode()
-        replies = self.session.get(self.keys[name], payload=payload, timeout=self.timeout)
+        timeout = self.timeout if timeout is None else timeout
+        replies = self.session.get(self.keys[name], payload=payload, timeout=timeout)
         for reply in replies:
             if reply.ok is None:
                 continue
@@ -121,7 +140,7 @@ class Client:
             cls = _ERRORS.get(err.get("code"), ServiceInternalError)
             raise cls(err.get("message", "error"), **err.get("details", {}))
         raise ServiceTimeoutError(
-            f"no reply on {self.keys[name]} within {self.timeout:g} s: is a service for this "
+            f"no reply on {self.keys[name]} within {timeout:g} s: is a service for this "
             "robot running, and reachable from here (--connect, --zenoh-config)?"
         )
 
@@ -133,27 +152,89 @@ class Client:
         speed: float = 1.0,
         tag: str | None = None,
         check: bool = False,
+        tool: PoseLike | None = None,
+        work: PoseLike | None = None,
+        relative: bool = False,
     ) -> dict[str, Any]:
-        """A point-to-point move to ``position`` [m], ``rpy`` [rad]."""
+        """A point-to-point move to ``position`` [m], ``rpy`` [rad]: the tool frame's pose
+        in the work frame (``tool``: the tool frame in platform coordinates, ``work``: the
+        work frame in base coordinates; default the platform and the base frame). With
+        ``relative``, a displacement of the tool frame in work axes from the commanded
+        pose (p + Δp, R(Δrpy) R)."""
         body: dict[str, Any] = {"kind": "ptp", "target": _pose([*position, *rpy]), "speed": speed}
+        if relative:
+            body["relative"] = True
+        _frames(body, tool, work)
         if tag is not None:
             body["tag"] = tag
         return self.request("check" if check else "motion", body)
 
     def path(
         self,
-        waypoints: Sequence[Pose | dict[str, Any] | Sequence[float]],
+        waypoints: Sequence[PoseLike],
         *,
         speed: float = 1.0,
         tag: str | None = None,
         check: bool = False,
+        tool: PoseLike | None = None,
+        work: PoseLike | None = None,
     ) -> dict[str, Any]:
-        """A smooth path through ``waypoints`` (poses, dicts or [x, y, z, r, p, y])."""
+        """A smooth path through ``waypoints`` (poses, dicts or [x, y, z, r, p, y]; the tool
+        in the work frame, see :meth:`move`)."""
         body: dict[str, Any] = {"kind": "path", "waypoints": [_pose(w) for w in waypoints]}
         body["speed"] = speed
+        _frames(body, tool, work)
         if tag is not None:
             body["tag"] = tag
         return self.request("check" if check else "motion", body)
+
+    def trajectory(
+        self,
+        times: Sequence[float],
+        poses: Sequence[PoseLike],
+        *,
+        tag: str | None = None,
+        check: bool = False,
+        tool: PoseLike | None = None,
+        work: PoseLike | None = None,
+        timeout: float | None = None,
+    ) -> dict[str, Any]:
+        """A timed trajectory: ``poses`` (the tool in the work frame) at ``times`` [s], t0 = 0
+        and the first pose the commanded one (``status()["pose_cmd"]`` without frames),
+        every time on the 1 ms grid; played as given, never rescaled."""
+        body: dict[str, Any] = {
+            "kind": "trajectory",
+            "times": [float(t) for t in times],
+            "poses": [_pose(p) for p in poses],
+        }
+        _frames(body, tool, work)
+        if tag is not None:
+            body["tag"] = tag
+        if timeout is None:
+            timeout = max(self.timeout, 5.0 + 1e-4 * len(body["poses"]))
+        return self.request("check" if check else "motion", body, timeout=timeout)
+
+    def config(self) -> dict[str, Any]:
+        """The service's settings (``{ns}/config/read``: observers may ask too)."""
+        return self.request("config_read", {})
+
+    def set_soft_limits(self, low: Sequence[float], high: Sequence[float]) -> dict[str, Any]:
+        """A box ``low`` ≤ [x, y, z, roll, pitch, yaw] ≤ ``high`` [m, rad] on the platform pose
+        in base coordinates that every later motion and check keeps (operators only)."""
+        box = {"min": [float(x) for x in low], "max": [float(x) for x in high]}
+        return self.request("config", {"soft_limits": box})
+
+    def clear_soft_limits(self) -> dict[str, Any]:
+        return self.request("config", {"soft_limits": None})
+
+    def travel(self, direction: Sequence[float], start: PoseLike | None = None) -> dict[str, Any]:
+        """How far the platform can go along ``direction`` [dx, dy, dz, wx, wy, wz] (base
+        frame, normalised) from ``start`` (default: the commanded pose):
+        ``{"distance", "chain", "reason", ...}`` as :func:`control.workspace.travel_range`."""
+        body: dict[str, Any] = {"direction": [float(x) for x in direction]}
+        if start is not None:
+            body["from"] = _pose(start)
+        return self.request("travel", body)
 
     def stop(self) -> dict[str, Any]:
         return self.request("stop")

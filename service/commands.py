@@ -1,4 +1,5 @@
-"""The networked ``prrs`` commands: serve, sim, move, path, check, stop, reset, status, watch.
+"""The networked ``prrs`` commands: serve, sim, move, path, trajectory, check, stop, reset,
+status, config, travel, watch.
 
 Each takes ``--robot-id``, ``--zenoh-config FILE``, ``--listen`` and ``--connect``
 (:mod:`service.network`). Human output by default, ``--json`` for scripts.
@@ -160,9 +161,11 @@ def _wait(args: argparse.Namespace, c: Client, reply: dict[str, Any]) -> dict[st
     return end
 
 
-def _motion(args: argparse.Namespace, body: dict[str, Any], check: bool) -> int:
+def _motion(
+    args: argparse.Namespace, body: dict[str, Any], check: bool, timeout: float | None = None
+) -> int:
     with _client(args) as c:
-        reply = c.request("check" if check else "motion", body)
+        reply = c.request("check" if check else "motion", body, timeout=timeout)
         if check or args.no_wait:
             _print(args, reply, f"{'valid' if check else 'accepted'}: {reply['kind']} of "
                    f"{reply['duration']:.3f} s, binding limit {reply['binding_limit']}"
@@ -177,9 +180,30 @@ def _motion(args: argparse.Namespace, body: dict[str, Any], check: bool) -> int:
     return 0 if ok else 1
 
 
+def _units(args: argparse.Namespace) -> tuple[float, float]:
+    """(metres per typed length unit, radians per typed angle unit) of --mm / --deg."""
+    return (1e-3 if getattr(args, "mm", False) else 1.0), (
+        np.pi / 180 if getattr(args, "deg", False) else 1.0
+    )
+
+
+def _typed_pose(args: argparse.Namespace, v: list[float]) -> dict[str, list[float]]:
+    """[x, y, z, r, p, y] as typed (--mm / --deg) → a protocol pose (SI)."""
+    length, angle = _units(args)
+    return {"position": [x * length for x in v[:3]], "rpy": [a * angle for a in v[3:]]}
+
+
+def _with_frames(args: argparse.Namespace, body: dict[str, Any]) -> dict[str, Any]:
+    """``--tool`` and ``--work`` (typed poses) into a motion body."""
+    for name in ("tool", "work"):
+        v = getattr(args, name, None)
+        if v is not None:
+            body[name] = _typed_pose(args, v)
+    return body
+
+
 def _target_body(args: argparse.Namespace) -> dict[str, Any]:
-    length = 1e-3 if args.mm else 1.0
-    angle = np.pi / 180 if args.deg else 1.0
+    length, angle = _units(args)
     body: dict[str, Any] = {
         "kind": "ptp",
         "target": {
@@ -188,9 +212,11 @@ def _target_body(args: argparse.Namespace) -> dict[str, Any]:
         },
         "speed": args.speed,
     }
+    if args.relative:
+        body["relative"] = True
     if args.tag:
         body["tag"] = args.tag
-    return body
+    return _with_frames(args, body)
 
 
 def _file_body(path: str) -> dict[str, Any]:
@@ -210,15 +236,117 @@ def cmd_move(args: argparse.Namespace) -> int:
 
 
 def cmd_path(args: argparse.Namespace) -> int:
-    body = _file_body(args.file)
+    body = _with_frames(args, _file_body(args.file))
     if args.speed is not None:
         body["speed"] = args.speed
     return _motion(args, body, check=False)
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    body = _file_body(args.file) if args.file else _target_body(args)
+    body = _with_frames(args, _file_body(args.file)) if args.file else _target_body(args)
     return _motion(args, body, check=True)
+
+
+def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
+    """A timed trajectory from a CSV file of rows ``t,x,y,z,roll,pitch,yaw`` (a header line
+    is skipped; SI unless --mm / --deg, t always in seconds)."""
+    length, angle = _units(args)
+    try:
+        text = Path(args.file).read_text()
+    except OSError as exc:
+        raise InvalidRequestError(f"{args.file}: {exc.strerror}", field="file") from None
+    rows: list[list[float]] = []
+    for n, line in enumerate(text.splitlines(), start=1):
+        cells = [c.strip() for c in line.split(",")]
+        if not line.strip():
+            continue
+        try:
+            row = [float(c) for c in cells]
+        except ValueError:
+            if not rows and n == 1:  # a header
+                continue
+            raise InvalidRequestError(f"{args.file}:{n}: not numbers: {line!r}",
+                                      field="file", line=n) from None  # fmt: skip
+        if len(row) != 7:
+            raise InvalidRequestError(
+                f"{args.file}:{n}: expected 7 columns t,x,y,z,roll,pitch,yaw, got {len(row)}",
+                field="file",
+                line=n,
+            )
+        rows.append(row)
+    if not rows:
+        raise InvalidRequestError(f"{args.file}: no rows", field="file")
+    a = np.asarray(rows)
+    body: dict[str, Any] = {
+        "kind": "trajectory",
+        "times": a[:, 0].tolist(),
+        "poses": [
+            {"position": (r[1:4] * length).tolist(), "rpy": (r[4:7] * angle).tolist()} for r in a
+        ],
+    }
+    if args.tag:
+        body["tag"] = args.tag
+    return _with_frames(args, body)
+
+
+def cmd_trajectory(args: argparse.Namespace) -> int:
+    body = trajectory_body(args)
+    timeout = 10.0 + 1e-4 * len(body["poses"])  # sending and planning 100,000 poses: seconds
+    return _motion(args, body, check=args.check, timeout=timeout)
+
+
+def _box_line(box: dict[str, list[float]] | None, length: float, angle: float) -> str:
+    if box is None:
+        return "none"
+    lu, au = ("mm" if length != 1 else "m"), ("deg" if angle != 1 else "rad")
+    scale = [length] * 3 + [angle] * 3
+    names = ("x", "y", "z", "roll", "pitch", "yaw")
+    return ", ".join(
+        f"{n} [{lo / s:g}, {hi / s:g}] {lu if i < 3 else au}"
+        for i, (n, lo, hi, s) in enumerate(zip(names, box["min"], box["max"], scale, strict=True))
+    )
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    length, angle = _units(args)
+    scale = np.array([length] * 3 + [angle] * 3)
+    if (args.soft_min is None) != (args.soft_max is None):
+        raise InvalidRequestError("--soft-min and --soft-max go together", field="soft_limits")
+    with _client(args) as c:
+        if args.clear_soft_limits:
+            r = c.clear_soft_limits()
+        elif args.soft_min is not None:
+            r = c.set_soft_limits(
+                (np.asarray(args.soft_min) * scale).tolist(),
+                (np.asarray(args.soft_max) * scale).tolist(),
+            )
+        else:
+            r = c.config()
+    human = "\n".join(
+        [f"soft limits: {_box_line(r.get('soft_limits'), length, angle)}"]
+        + [f"{k}: {v}" for k, v in r.items() if k not in ("ok", "soft_limits")]
+    )
+    _print(args, r, human)
+    return 0
+
+
+def cmd_travel(args: argparse.Namespace) -> int:
+    length, angle = _units(args)
+    direction = [d * length for d in args.direction[:3]] + [d * angle for d in args.direction[3:]]
+    start = None
+    if args.position is not None:
+        start = _typed_pose(args, [*args.position, *args.rpy])
+    with _client(args) as c:
+        r = c.travel(direction, start)
+    d = np.asarray(args.direction[:3]), np.asarray(args.direction[3:])
+    if not d[1].any():
+        shown = f"{r['distance'] / length:.6g} {'mm' if args.mm else 'm'}"
+    elif not d[0].any():
+        shown = f"{r['distance'] / angle:.6g} {'deg' if args.deg else 'rad'}"
+    else:
+        shown = f"{r['distance']:.6g} (SI, along the normalised direction)"
+    _print(args, r, f"travel {shown}; stopped by {r['reason']}")
+    return 0
 
 
 def cmd_stop(args: argparse.Namespace) -> int:
@@ -358,6 +486,15 @@ def add_plant_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=0)
 
 
+def add_frames(p: argparse.ArgumentParser) -> None:
+    """``--tool`` and ``--work``: the request's frames, typed with --mm / --deg."""
+    p.add_argument("--tool", nargs=6, type=float, metavar="V",
+                   help="tool frame in platform coordinates [x y z roll pitch yaw] (its origin "
+                   "is the pivot point)")  # fmt: skip
+    p.add_argument("--work", nargs=6, type=float, metavar="V",
+                   help="work frame in base coordinates [x y z roll pitch yaw]")  # fmt: skip
+
+
 def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
     """Register the networked subcommands on the ``prrs`` parser."""
 
@@ -413,10 +550,39 @@ def add_commands(sub: Any, add_robot: Any, add_units: Any) -> None:
         p.add_argument("--speed", type=float, default=1.0, help="scale on the limits, [0.01, 1]")
         p.add_argument("--tag")
         p.add_argument("--no-wait", action="store_true", help="return once accepted")
+        p.add_argument("--relative", action="store_true",
+                       help="--position/--rpy are a displacement of the tool frame in work axes "
+                       "from the commanded pose")  # fmt: skip
+        add_frames(p)
     p = net("path", "a smooth path through waypoints from a JSON file", cmd_path)
+    add_units(p)
     p.add_argument("file", metavar="FILE.json", help='{"waypoints": [POSE, ...]} or a request')
     p.add_argument("--speed", type=float)
     p.add_argument("--no-wait", action="store_true")
+    add_frames(p)
+    p = net("trajectory", "a timed trajectory from a CSV file, waits like move", cmd_trajectory)
+    add_units(p)
+    p.add_argument("file", metavar="FILE.csv",
+                   help="rows t,x,y,z,roll,pitch,yaw (t in s from 0 on the 1 ms grid; the first "
+                   "pose the commanded one; a header line is skipped)")  # fmt: skip
+    p.add_argument("--tag")
+    p.add_argument("--check", action="store_true", help="plan and validate only")
+    p.add_argument("--no-wait", action="store_true", help="return once accepted")
+    add_frames(p)
+    p = net("config", "the service's settings; set or clear the soft limits", cmd_config)
+    add_units(p)
+    p.add_argument("--soft-min", nargs=6, type=float, metavar="V",
+                   help="lower corner of the box on the platform pose [x y z roll pitch yaw], "
+                   "base frame")  # fmt: skip
+    p.add_argument("--soft-max", nargs=6, type=float, metavar="V", help="upper corner")
+    p.add_argument("--clear-soft-limits", action="store_true")
+    p = net("travel", "how far the platform can go along a direction", cmd_travel)
+    add_units(p)
+    p.add_argument("--direction", nargs=6, type=float, required=True, metavar="D",
+                   help="[dx dy dz wx wy wz], base frame (normalised by the service)")  # fmt: skip
+    p.add_argument("--position", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                   help="from this pose (default: the commanded pose)")  # fmt: skip
+    p.add_argument("--rpy", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("R", "P", "Y"))
     p = sub.add_parser("run", help="run a script headless on the simulated clock")
     add_robot(p)
     p.add_argument("script", metavar="SCRIPT.json", help='{"steps": [STEP, ...]} (see README)')

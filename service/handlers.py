@@ -1,4 +1,5 @@
-"""The service's answers to requests: motion, check, stop, reset, status, events/recent.
+"""The service's answers to requests: motion, check, stop, reset, status, events/recent,
+config (and config/read), travel.
 
 A motion is planned in a child process (:mod:`service.planning`) from the commanded state
 at the instant it will start, then spliced into the timeline; requests that change the
@@ -6,10 +7,16 @@ motion are serialized. When it starts depends on the clock: on the wall clock a 
 covers the planning time (twice the upper quartile of recent ptp plans), and a plan that
 is late anyway is retried further ahead; on the simulated clock the stream waits for the
 plan, so the motion starts right after the setpoints already sent.
+
+Soft limits (``{ns}/config``) are the service's setting; each motion and check request
+carries them to the planner process (:attr:`planner.request.MotionRequest.soft_limits`),
+which refuses a plan whose samples leave the box, so checks (planned and cached there)
+are held to the same box as motions.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 import uuid
@@ -18,8 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from control.errors import InvalidRequestError, PlanningFailedError
+from control.errors import (
+    InvalidRequestError,
+    PlanningFailedError,
+    describe,
+    is_finite_number,
+)
+from control.kinematics import inverse_kinematics
+from control.pose import Pose, rpy_from_matrix
+from control.screws import exp_so3
+from control.workspace import travel_range
 from planner.request import MotionRequest, decode_json, parse_request
+from planner.soft_limits import AXES, SoftLimits
 from planner.trajectory import PlatformState, Trajectory
 from service.context import NodeContext
 from service.planning import PlannerProcess
@@ -51,6 +68,7 @@ class Commands:
         # retarget after it start 0.6 s late. Paths start from rest only, as soon as they
         # are planned, and do not count.
         self._plan_times: deque[float] = deque(maxlen=20)
+        self.soft_limits: SoftLimits | None = None  # set through {ns}/config
 
     def handlers(self) -> dict[str, Any]:
         return {
@@ -60,7 +78,15 @@ class Commands:
             "reset": self.reset,
             "status": self.status,
             "recent": self.recent,
+            "config": self.config,
+            "config_read": self.config_read,
+            "travel": self.travel,
         }
+
+    def _parse(self, body: bytes) -> MotionRequest:
+        """The request of a motion or check body, with the service's soft limits."""
+        req = parse_request(body, allow_start=False)
+        return dataclasses.replace(req, soft_limits=self.soft_limits)
 
     # ---- motion and check ------------------------------------------------------------
 
@@ -78,15 +104,15 @@ class Commands:
     def _start_state(self, req: MotionRequest, t_start: float, tl: Timeline) -> PlatformState:
         with self.ctx.lock:
             state = tl.state_at(t_start)
-        if req.kind == "path" and not state.at_rest_now:
+        if req.kind in ("path", "trajectory") and not state.at_rest_now:
             raise InvalidRequestError(
-                "a path starts at rest: stop the running motion first, or send a ptp move",
+                f"a {req.kind} starts at rest: stop the running motion first, or send a ptp move",
                 field="kind",
             )
         return state
 
     def check(self, body: bytes) -> dict[str, Any]:
-        req = parse_request(body, allow_start=False)
+        req = self._parse(body)
         tl = self._require_ready()
         t_start = tl.grid(self.ctx.now() + self.ctx.cfg.splice_margin)
         # Only the summary comes back: a check's trajectory is never played.
@@ -97,7 +123,7 @@ class Commands:
 
     def motion(self, body: bytes) -> dict[str, Any]:
         ctx = self.ctx
-        req = parse_request(body, allow_start=False)  # invalid_request, fault or not
+        req = self._parse(body)  # invalid_request, fault or not
         with self._command_lock:
             tl = self._require_ready()
             plan_here = self._plan_on_sim_clock if ctx.sim else self._plan_on_wall_clock
@@ -105,7 +131,8 @@ class Commands:
         self.stream.send(ctx.now())  # the new samples go out now, not at the next tick
         self.supervisor.replaced(replaced, motion_id, t_start)
         summary = traj.summary()
-        ctx.emit("motion_started", motion_id, request=req.to_dict(), starts_at=t_start, **summary)
+        request = req.to_dict(poses=False)  # a trajectory's poses stay out of the events
+        ctx.emit("motion_started", motion_id, request=request, starts_at=t_start, **summary)
         ctx.observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
         out = {"ok": True, "motion_id": motion_id, "starts_at": t_start, **summary}
         if req.tag is not None:
@@ -211,8 +238,12 @@ class Commands:
             with ctx.lock:
                 return {"ok": True, "t": ctx.now(), "clock": ctx.cfg.clock, "fault": sup.fault}
         with ctx.lock:  # on the sim clock: a consistent picture between two feedbacks
-            msg = sup.state_message(ctx.now())
-        return {"ok": True, **msg, "fault": sup.fault}
+            now = ctx.now()
+            msg = sup.state_message(now)
+            tl = self.stream.timeline
+            cmd = tl.state_at(tl.grid(now)).pose.to_dict() if tl is not None else None
+        # pose_cmd: the commanded platform pose (a timed trajectory's first pose is it).
+        return {"ok": True, **msg, "pose_cmd": cmd, "fault": sup.fault}
 
     def recent(self, body: bytes) -> dict[str, Any]:
         """``{}`` or ``{"since": SEQ}``: the kept events (numbered after SEQ), oldest first."""
@@ -223,3 +254,125 @@ class Commands:
         if since is not None and (isinstance(since, bool) or not isinstance(since, int)):
             raise InvalidRequestError("since: expected an event number (integer)", field="since")
         return {"ok": True, "events": self.ctx.events.recent(since)}
+
+    # ---- config and travel -----------------------------------------------------------
+
+    def _config_reply(self) -> dict[str, Any]:
+        cfg = self.ctx.cfg
+        return {
+            "ok": True,
+            "soft_limits": None if self.soft_limits is None else self.soft_limits.to_dict(),
+            "clock": cfg.clock,
+            "dt": cfg.dt,
+            "model": cfg.model,
+            "following_error_limit": cfg.following_error_limit,
+            "feedback_timeout": cfg.feedback_timeout,
+            "goal_tolerance": cfg.goal.position,
+            "goal_time": cfg.goal.time,
+        }
+
+    def config_read(self, body: bytes) -> dict[str, Any]:
+        """``{}`` (or nothing): the settings, as ``{ns}/config`` with ``{}``. A key of its
+        own, so that access control can let observers read but not set."""
+        d = decode_json(body) if body.strip() else {}
+        if d != {}:
+            raise InvalidRequestError("config/read: expected {} (it only reads)", field="body")
+        return self._config_reply()
+
+    def config(self, body: bytes) -> dict[str, Any]:
+        """``{}``: the settings; ``{"soft_limits": null | {"min": [6], "max": [6]}}``: set
+        (or clear) the box on the platform pose in base coordinates that every sample of
+        every later motion and check must keep. A box that the commanded pose, now or
+        where the scheduled motion ends, lies outside is refused: no motion could start."""
+        d = decode_json(body) if body.strip() else {}
+        if not isinstance(d, dict):
+            raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}",
+                                      field="body")  # fmt: skip
+        unknown = sorted(str(k) for k in d if k != "soft_limits")
+        if unknown:
+            raise InvalidRequestError(
+                f"unknown or read-only setting(s) {unknown}; settable: ['soft_limits']",
+                field=unknown[0],
+            )
+        if "soft_limits" in d:
+            box = SoftLimits.from_value(d["soft_limits"])
+            with self._command_lock:  # not while a motion is being planned and spliced
+                if box is not None:
+                    self._require_inside(box)
+                self.soft_limits = box
+        return self._config_reply()
+
+    def _require_inside(self, box: SoftLimits) -> None:
+        tl = self.stream.timeline
+        if tl is None:
+            return
+        with self.ctx.lock:
+            states = [tl.state_at(tl.grid(self.ctx.now())), tl.final_hold.state]
+        for where, s in zip(("now", "at the end of the scheduled motion"), states, strict=True):
+            x = np.concatenate([s.position, rpy_from_matrix(s.rotation)])
+            hit = box.outside(x)
+            if hit is not None:
+                _, i, side = hit
+                raise InvalidRequestError(
+                    f"soft_limits.{side}[{i}]: the commanded pose {where} has {AXES[i]} = "
+                    f"{x[i]:.6g}, outside the box; no motion could start",
+                    field=f"soft_limits.{side}[{i}]",
+                    axis=AXES[i],
+                    value=float(x[i]),
+                )
+
+    def travel(self, body: bytes) -> dict[str, Any]:
+        """``{"direction": [6], "from": POSE?}``: how far the platform can go from ``from``
+        (default: the commanded pose now) along the unit 6-D direction [d_v; d_ω] in base
+        coordinates, the pose at s being (p + s d_v, exp(s d_ω) R)
+        (:func:`control.workspace.travel_range`)."""
+        d = decode_json(body) if body.strip() else {}
+        if not isinstance(d, dict):
+            raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}",
+                                      field="body")  # fmt: skip
+        unknown = sorted(str(k) for k in d if k not in ("direction", "from"))
+        if unknown:
+            raise InvalidRequestError(
+                f"unknown field(s) {unknown}; allowed: ['direction', 'from']", field=unknown[0]
+            )
+        v = d.get("direction")
+        if not (isinstance(v, list) and len(v) == 6 and all(is_finite_number(x) for x in v)):
+            raise InvalidRequestError(
+                f"direction: expected 6 finite numbers [dx, dy, dz, wx, wy, wz], got {describe(v)}",
+                field="direction",
+            )
+        direction = np.array(v, dtype=float)
+        if not np.isfinite(np.linalg.norm(direction)) or not np.any(direction):
+            raise InvalidRequestError("direction: expected a non-zero 6-vector", field="direction")
+        if "from" in d:
+            pose = Pose.from_dict(d["from"], "from")
+            p, R = np.array(pose.position), pose.rotation
+        else:
+            tl = self.stream.timeline
+            if tl is None:
+                raise InvalidRequestError(
+                    "from: no commanded pose yet (no feedback from the drives); give a pose",
+                    field="from",
+                )
+            with self.ctx.lock:
+                s = tl.state_at(tl.grid(self.ctx.now()))
+            p, R = s.position, s.rotation
+        robot = self.ctx.robot
+        ik = inverse_kinematics(robot, p, R)
+        if not ik.reachable[0]:
+            raise InvalidRequestError(
+                "from: the start pose is not reachable: " + "; ".join(ik.why(0)), field="from"
+            )
+        t = travel_range(robot, p, R, direction)
+        u = direction / np.linalg.norm(direction)
+        end_p = p + t.distance * u[:3]
+        end_R = exp_so3(t.distance * u[3:]) @ R
+        return {
+            "ok": True,
+            "distance": t.distance,
+            "chain": t.limiting_chain,
+            "reason": t.reason,
+            "direction": u.tolist(),
+            "from": {"position": [float(x) for x in p], "rpy": rpy_from_matrix(R).tolist()},
+            "to": {"position": end_p.tolist(), "rpy": rpy_from_matrix(end_R).tolist()},
+        }

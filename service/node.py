@@ -167,9 +167,10 @@ class MotionService:
     def _answer(self, name: str, fn: Callable[[bytes], dict[str, Any]], query: zenoh.Query) -> None:
         key = self.keys[name]
         try:
-            if name in ("motion", "check", "reset") and str(query.key_expr) != key:
+            if name in ("motion", "check", "reset", "config") and str(query.key_expr) != key:
                 # A wildcard reaches every queryable at once: it must not start a motion
-                # (and reset a fault) as a side effect. Stop and status are always safe.
+                # (reset a fault, change a setting) as a side effect. Stop, status,
+                # config/read and travel are always safe.
                 raise InvalidRequestError(
                     f"{name} is answered only on its exact key {key!r}, not on "
                     f"{str(query.key_expr)!r}",

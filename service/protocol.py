@@ -9,6 +9,9 @@ Queryables (exactly one reply per query):
   ``{ns}/reset``   clear a fault after a stop
   ``{ns}/status``  the state message plus ``fault``
   ``{ns}/events/recent``  the last 256 events, oldest first: ``{"events": [EVENT, ...]}``
+  ``{ns}/config``  the settings (``{}``) or set them (``{"soft_limits": null | BOX}``)
+  ``{ns}/config/read``  the settings only (a key of its own: observers may read it)
+  ``{ns}/travel``  how far along a 6-D direction: ``{"direction": [6], "from": POSE?}``
 Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (~100 Hz), ``{ns}/events``.
 Subscription: ``{ns}/feedback`` from the drives.
 
@@ -38,7 +41,8 @@ ERROR_CODES = {
     "unreachable": "a target or waypoint outside the workspace, or a path or straight line "
     "that leaves it (says which chain and why)",
     "limit_violation": "no time scaling keeps a limit (e.g. holding the platform needs more "
-    "force than a slider has)",
+    "force than a slider has), a timed trajectory breaks one (never rescaled), or a sample "
+    "leaves the soft limits",
     "singular": "the motion passes where the Jacobian is too badly conditioned",
     "planning_failed": "a solver (ruckig, toppra, OSQP) failed, or planning missed its deadline",
     "fault_active": "a fault is latched: stop has run, reset is needed before motion",
@@ -64,6 +68,7 @@ def keys(robot_id: str = DEFAULT_ROBOT_ID) -> dict[str, str]:
     names = ("motion", "check", "stop", "reset", "status", "cmd", "state", "events", "feedback")
     out = {name: f"{ns}/{name}" for name in names}
     out |= {"recent": f"{ns}/events/recent", "sim_run": f"{ns}/sim/run", "alive": f"{ns}/alive"}
+    out |= {"config": f"{ns}/config", "config_read": f"{ns}/config/read", "travel": f"{ns}/travel"}
     return out
 
 
