@@ -3,9 +3,10 @@ and access control (the configs in ``deploy/``), with the service and the simula
 behind it as clients. Real processes on loopback; the certificates are made at test time by
 ``deploy/make-certs.sh`` (openssl), the passwords are random per run.
 
-Roles (``deploy/router.json5``): an *operator* may query motion, check, stop, reset and
-status and read state and events; an *observer* may only query status and read state and
-events. Nobody but the service may publish setpoints (``cmd``).
+Roles (``deploy/router.json5``): an *operator* may query motion, check, stop, reset,
+status, config (read and set), config/read and travel and read state and events; an
+*observer* may only query status and config/read (the settings, read-only) and read state
+and events. Nobody but the service may publish setpoints (``cmd``).
 """
 
 from __future__ import annotations
@@ -448,6 +449,35 @@ def test_an_observer_reads_state_but_cannot_move_the_robot(stack: SecureStack) -
         assert after["mode"] == "idle" and after["fault"] is None
 
     _retry_on_drive_fault(stack, attempt)
+
+
+def test_an_observer_reads_the_config_but_only_an_operator_sets_it(stack: SecureStack) -> None:
+    """The soft limits: an operator sets them and an observer reads them (config/read); the
+    observer's own set (or clear) on config and its travel query get no reply, and the box
+    stays as the operator set it."""
+    stack.ready()
+    home = np.asarray(HOME)
+    low = [*(home - 0.05), -0.2, -0.2, -0.2]
+    high = [*(home + 0.05), 0.2, 0.2, 0.2]
+    box = {"min": low, "max": high}
+    try:
+        assert stack.operator.set_soft_limits(low, high)["soft_limits"] == box
+        assert stack.observer.config()["soft_limits"] == box
+        for name, body in (
+            ("config", {"soft_limits": None}),
+            ("config", {}),
+            ("travel", {"direction": [0, 1, 0, 0, 0, 0]}),
+        ):
+            a = time.monotonic()
+            with pytest.raises(ServiceTimeoutError):
+                stack.observer.request(name, body)
+            assert time.monotonic() - a < 3.0
+        assert stack.operator.config()["soft_limits"] == box
+        assert stack.operator.request("config", {})["soft_limits"] == box
+        assert stack.operator.travel([0, 1, 0, 0, 0, 0])["distance"] > 0.1
+    finally:
+        assert stack.operator.clear_soft_limits()["soft_limits"] is None
+    assert stack.observer.config()["soft_limits"] is None
 
 
 # ---- what an operator may do -------------------------------------------------------------
