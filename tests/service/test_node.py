@@ -160,9 +160,10 @@ def test_bad_requests_get_their_code_and_change_nothing(stack: SimRobot) -> None
 
 
 def test_a_wildcard_query_moves_nothing(stack: SimRobot) -> None:
-    """A motion body sent to prrs/<id>/* reaches every queryable at once: motion, check
-    and reset answer invalid_request (only on their exact key), stop and status (always
-    safe) answer as usual, no motion starts and the stream holds still."""
+    """A motion body sent to prrs/<id>/* reaches every queryable at once: motion, check,
+    reset and config answer invalid_request (only on their exact key), travel too (not a
+    travel body), stop and status (always safe) answer as usual, no motion starts and the
+    stream holds still."""
     stack.advance(0.3)
     t0 = stack.t
     stack.new_events()
@@ -172,9 +173,9 @@ def test_a_wildcard_query_moves_nothing(stack: SimRobot) -> None:
     ns = stack.keys["status"].rsplit("/", 1)[0]
     replies = list(stack.session.get(f"{ns}/*", payload=body, timeout=5.0))
     answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
-    assert len(answers) == len(replies) == 5
+    assert len(answers) == len(replies) == 7
     errors = [a["error"] for a in answers if not a["ok"]]
-    assert len(errors) == 3 and {e["code"] for e in errors} == {"invalid_request"}
+    assert len(errors) == 5 and {e["code"] for e in errors} == {"invalid_request"}
     assert sum(1 for a in answers if a["ok"] and "mode" in a) == 1  # the status reply
     assert sum(1 for a in answers if a["ok"] and "duration" in a) == 1  # the stop's
     stack.advance(0.3)
