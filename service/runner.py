@@ -405,12 +405,23 @@ def format_report(report: RunReport, names: Sequence[str] | None = None) -> str:
 
 
 def target_pose(body: dict[str, Any]) -> Pose | None:
-    """Where a motion body ends (ptp target or last waypoint), if it says so."""
+    """Where a motion body ends, the platform pose in base coordinates (ptp target, last
+    waypoint or last pose of a trajectory, through its tool and work frames), if it says
+    so: not for a relative move (that depends on where the robot is)."""
+    from planner.frames import Frames, platform_pose
+
     try:
-        if body.get("kind") == "ptp":
-            return Pose.from_dict(body["target"], "target")
-        if body.get("kind") == "path":
-            return Pose.from_dict(body["waypoints"][-1], "waypoints")
-    except (PrrsError, KeyError, IndexError, TypeError):
+        kind = body.get("kind")
+        if kind == "ptp" and not body.get("relative"):
+            end = Pose.from_dict(body["target"], "target")
+        elif kind == "path":
+            end = Pose.from_dict(body["waypoints"][-1], "waypoints")
+        elif kind == "trajectory":
+            end = Pose.from_dict(body["poses"][-1], "poses")
+        else:
+            return None
+        frames = Frames(*(Pose.from_dict(body.get(f, {"position": [0, 0, 0]}), f)
+                          for f in ("tool", "work")))  # fmt: skip
+        return platform_pose(frames, end)
+    except (PrrsError, KeyError, IndexError, TypeError, AttributeError):
         return None
-    return None
