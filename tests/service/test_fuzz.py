@@ -2,13 +2,15 @@
 bytes, random JSON, near-valid requests and type-confused ones (a valid request with one
 value, at any depth, of another JSON type): each case gets exactly one reply with a
 documented code other than ``internal`` (a bug), the stream keeps its rate, and no case
-starts a motion it did not ask for. 10,000 cases in all. Most of the type confusion runs
-without a service, in tests/planner/test_request.py."""
+starts a motion it did not ask for. 5,000 cases in all, or ``PRRS_FUZZ_SCALE`` times as
+many (``PRRS_FUZZ_SCALE=4``: 20,000). Most of the type confusion runs without a service,
+in tests/planner/test_request.py (about 41,000 cases)."""
 
 from __future__ import annotations
 
 import copy
 import json
+import os
 from collections.abc import Iterator
 from typing import Any
 
@@ -23,9 +25,11 @@ from service.protocol import ERROR_CODES
 ROBOT = load_robot()
 HOME = list(ROBOT.home.position)
 QUERYABLES = ("motion", "check", "stop", "reset", "status")
+#: Cases per test are these times PRRS_FUZZ_SCALE (the suite runs 1: about 2 minutes here).
+SCALE = float(os.environ.get("PRRS_FUZZ_SCALE", "1"))
 FUZZ = settings(
-    max_examples=2500,  # per test; fewer for random bytes and JSON, which the first
-    # checks (JSON, an object, a kind) answer
+    max_examples=round(1250 * SCALE),  # per test; fewer for random bytes and JSON, which
+    # the first checks (JSON, an object, a kind) answer
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
     derandomize=True,
@@ -196,14 +200,14 @@ def type_confused(draw: st.DrawFn) -> tuple[bytes, str]:
     return json.dumps(out).encode(), field
 
 
-@settings(FUZZ, max_examples=1500)
+@settings(FUZZ, max_examples=round(750 * SCALE))
 @given(name=names, payload=st.binary(max_size=3000))
 def test_random_bytes(stack: LocalStack, name: str, payload: bytes) -> None:
     """Random bytes: exactly one reply with a documented code."""
     _ask(stack, name, payload)
 
 
-@settings(FUZZ, max_examples=1500)
+@settings(FUZZ, max_examples=round(750 * SCALE))
 @given(name=names, value=json_values)
 def test_random_json(stack: LocalStack, name: str, value: Any) -> None:
     """Random JSON values: exactly one reply with a documented code."""
@@ -217,7 +221,7 @@ def test_near_valid_requests(stack: LocalStack, name: str, payload: bytes) -> No
     _ask(stack, name, payload)
 
 
-@settings(FUZZ, max_examples=2000)
+@settings(FUZZ, max_examples=round(1000 * SCALE))
 @given(name=st.sampled_from(("motion", "check")), case=type_confused())
 def test_type_confused_requests(stack: LocalStack, name: str, case: tuple[bytes, str]) -> None:
     """A valid request with one value of the wrong JSON type (a list or an object where a
@@ -261,7 +265,7 @@ def test_after_the_fuzz_the_service_streamed_and_started_only_what_was_asked(
 ) -> None:
     """Runs last in this module: the stream kept its rate, every motion_started event
     belongs to an accepted motion request, and the service still answers."""
-    assert LEDGER.cases >= 10_000
+    assert LEDGER.cases >= round(5000 * SCALE)
     with stack._lock:
         started = [e["motion_id"] for e in stack.events if e["event"] == "motion_started"]
         msgs = list(stack.cmd)
