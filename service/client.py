@@ -211,7 +211,7 @@ class Client:
         if tag is not None:
             body["tag"] = tag
         if timeout is None:
-            timeout = max(self.timeout, 5.0 + 1e-4 * len(body["poses"]))
+            timeout = max(self.timeout, 10.0 + 5e-4 * len(body["poses"]))
         return self.request("check" if check else "motion", body, timeout=timeout)
 
     def config(self) -> dict[str, Any]:

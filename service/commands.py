@@ -291,7 +291,7 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
 
 def cmd_trajectory(args: argparse.Namespace) -> int:
     body = trajectory_body(args)
-    timeout = 10.0 + 1e-4 * len(body["poses"])  # sending and planning 100,000 poses: seconds
+    timeout = 10.0 + 5e-4 * len(body["poses"])  # 100,000 poses: ~20 s to send, parse and plan
     return _motion(args, body, check=args.check, timeout=timeout)
 
 
