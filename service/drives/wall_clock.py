@@ -43,7 +43,6 @@ from service.realtime import realtime_thread
 log = logging.getLogger("prrs.sim")
 
 
-
 @dataclass(frozen=True)
 class SimConfig:
     period: float = 1e-3  # feedback period [s]
