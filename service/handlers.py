@@ -224,6 +224,7 @@ class Commands:
             if sup.missing():
                 raise FaultActiveError("feedback from the drives is still missing")
             cleared, sup.fault = sup.fault, None
+            self.stream.brake = False  # released: the hold below re-enables the drives
             fb = sup.feedback
             if sup.drives_braked and fb is not None:
                 # Braked drives stand wherever the brake caught them and take no setpoint

@@ -40,6 +40,9 @@ class Stream:
         self.held = 0  # sim clock: requests being planned; nothing more is sent
         self.epoch = 0  # counts stops: a motion planned across a stop is not started
         self._seq = 0
+        #: Sent as ``"brake": true`` on every batch: the drives stand on their brakes
+        #: (set when a fault stop has ended, cleared by reset).
+        self.brake = False
         self._pose_estimate: tuple[np.ndarray, np.ndarray] | None = None
         #: Where a setpoint the guard refuses is reported (the supervisor's fault_later).
         self.refused: Callable[[str, str], None] = lambda code, message: None
@@ -83,6 +86,8 @@ class Stream:
                         self.refused("guard", f"setpoint refused: {problem}")
                         return
                 msg = {"seq": self._seq, "samples": run.to_messages(), "motion_id": run.motion_id}
+                if self.brake:
+                    msg["brake"] = True
                 self._pub.put(encode(msg))
                 self._seq += 1
                 self.sent_until = float(run.t[-1])

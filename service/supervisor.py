@@ -209,7 +209,11 @@ class Supervisor:
                     self.trip("goal_tolerance", detail["message"], motion_id=mid)
         for item in [s for s in self._stops_pending if s[0] <= now]:
             self._stops_pending.remove(item)
-            ctx.emit("stopped", None, reason=item[1], at=item[0])
+            if item[1] != "requested" and self.fault is not None:
+                # A real controller does not leave faulted drives holding on their loops
+                # (an unknown payload made them ring for seconds): onto the brakes.
+                self.stream.brake = True
+            ctx.emit("stopped", None, reason=item[1], at=item[0], brake=self.stream.brake)
 
     # ---- what a person sees ----------------------------------------------------------
 
@@ -250,4 +254,5 @@ class Supervisor:
             "following_error": err,
             "motion_id": motion_id,
             "progress": progress,
+            "brake": self.stream.brake,
         }

@@ -115,7 +115,7 @@ class LockstepDrives:
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         try:
-            batch = parse_setpoints(sample.payload.to_bytes())
+            batch, brake = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
             self.rejected += 1
             log.warning("malformed setpoints ignored: %s", exc)
@@ -124,11 +124,16 @@ class LockstepDrives:
             self._heard_service = time.monotonic()
             if len(batch.t):
                 self._covered = max(self._covered, float(batch.t[-1]) + self.cfg.period)
-            self._play(batch)
+            self._play(batch, brake)
             self._cond.notify_all()
 
-    def _play(self, batch: DriveSamples) -> None:
+    def _play(self, batch: DriveSamples, brake: bool) -> None:
         plant = self.plant
+        if brake:  # the service's fault stop has ended: stand on the brakes
+            if not plant.braked:
+                plant.brake("commanded by the service after its fault stop")
+                log.info("drives on their brakes at t = %.3f, as commanded", plant.now)
+            return
         if plant.braked:
             still = len(batch.t) > 0 and np.abs(batch.qd).max() == 0.0
             if not still or np.abs(batch.q[0] - plant.measure().q).max() > REENABLE_TOLERANCE:

@@ -1,4 +1,7 @@
-"""The ``{ns}/cmd`` message as the drives take it, and when a braked drive re-enables."""
+"""The ``{ns}/cmd`` message as the drives take it, and when a braked drive re-enables.
+
+A batch with ``"brake": true`` (the service's fault stop has ended) puts the drives on
+their brakes; they stay there until a batch without it holds still where they stand."""
 
 from __future__ import annotations
 
@@ -12,9 +15,11 @@ from control.plant import DriveSamples
 REENABLE_TOLERANCE = 1e-3
 
 
-def parse_setpoints(payload: bytes) -> DriveSamples:
-    """A ``{ns}/cmd`` message as drive samples; KeyError, TypeError or ValueError if bad."""
-    rows = json.loads(payload)["samples"]
+def parse_setpoints(payload: bytes) -> tuple[DriveSamples, bool]:
+    """A ``{ns}/cmd`` message as drive samples and its brake flag; KeyError, TypeError or
+    ValueError if bad."""
+    msg = json.loads(payload)
+    rows = msg["samples"]
     cols = {k: np.asarray([r[k] for r in rows], dtype=float) for k in ("q", "qd", "qdd", "tau_ff")}
     t = np.asarray([r["t"] for r in rows], dtype=float)
-    return DriveSamples(t=t, **cols)
+    return DriveSamples(t=t, **cols), msg.get("brake") is True

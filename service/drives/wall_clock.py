@@ -100,13 +100,18 @@ class SimulatedDrives:
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         arrived = time.monotonic()
         try:
-            batch = parse_setpoints(sample.payload.to_bytes())
+            batch, brake = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
             self.rejected += 1
             log.warning("malformed setpoints ignored: %s", exc)
             return
         with self._lock:
             self._late.extend((float(t), arrived) for t in batch.t[batch.t < arrived])
+            if brake:  # the service's fault stop has ended: stand on the brakes
+                if not self.plant.braked:
+                    self.plant.brake("commanded by the service after its fault stop")
+                    log.info("drives on their brakes at t = %.3f, as commanded", self.plant.now)
+                return
             if self.plant.braked:
                 meas = self.plant.measure()
                 still = np.abs(batch.qd).max() == 0.0
