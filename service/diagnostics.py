@@ -47,6 +47,9 @@ Entity tree::
                                (IK of the estimated pose)
     robot/platform             Transform3D of the estimated pose; axes, static
     robot/platform/joints      the polygon of the spherical joints, platform frame, static
+    robot/platform/tool        Transform3D of the motion's tool frame (platform frame when
+                               none), with axes, at each motion's start
+    robot/work                 Transform3D of the motion's work frame (base frame when none)
     robot/plan/path            LineStrips3D of the planned positions, at each plan's start
     robot/plan/target          Transform3D of the target pose; its joint polygon below
     sliders/q_cmd, qd_cmd      commanded position [m] and speed [m/s]: every sample sent
@@ -952,6 +955,8 @@ class Writer:
         text = f"{name} {motion_id or ''}".rstrip()
         if name == "motion_started":
             req = detail.get("request", {})
+            self._at(msg["t"])
+            self._log_frames(req)
             text += (
                 f": {req.get('kind')} of {detail.get('duration', float('nan')):.3f} s, binding "
                 f"limit {detail.get('binding_limit')}; request {json.dumps(req)}"
@@ -966,6 +971,23 @@ class Writer:
             text += f": {json.dumps(detail)}"
         self._at(msg["t"])
         self.rec.log("events", rr.TextLog(text, level=level), rr.AnyValues(event=json.dumps(msg)))
+
+    def _log_frames(self, request: dict[str, Any]) -> None:
+        """The motion's tool frame (in platform coordinates, so it moves with the platform)
+        and work frame (in base coordinates): the platform and base frames when absent."""
+        from control.errors import PrrsError
+        from control.pose import Pose
+
+        for entity, field in (("robot/platform/tool", "tool"), ("robot/work", "work")):
+            try:
+                pose = Pose.from_dict(request[field], field) if field in request else None
+            except PrrsError:
+                pose = None
+            p = np.zeros(3) if pose is None else np.asarray(pose.position, dtype=float)
+            R = np.eye(3) if pose is None else pose.rotation
+            quat = rr.Quaternion(xyzw=quaternions_xyzw(R[None])[0])
+            self.rec.log(entity, rr.Transform3D(translation=p, quaternion=quat),
+                         rr.TransformAxes3D(0.05))  # fmt: skip
 
     def _on_plan(self, plan: dict[str, Any]) -> None:
         from control.pose import rpy_from_matrix

@@ -393,3 +393,27 @@ def test_a_signal_to_the_process_group_while_the_writer_starts_loses_nothing(
     assert rec.started_at is not None
     assert ready["unix"] - 120 < rec.started_at < ready["unix"] + 1
     print(f"\n{signal.Signals(sig).name}: recording complete {closed:.2f} s after the signal")
+
+
+def test_the_recording_shows_the_tool_and_work_frames(tmp_path: Path) -> None:
+    """`prrs run --rerun-save` of a move in tool and work frames: the recording holds the
+    tool frame under the platform and the work frame in the base, where the request put
+    them (and the plain frames for a move without them)."""
+    script = tmp_path / "frames.json"
+    tool, work = [0.0, 0.01, 0.06], [0.0, 0.0, -0.1282]
+    script.write_text(json.dumps({"steps": [
+        {"request": {"kind": "ptp", "target": {"position": [0, 0, 0.06]},
+                     "tool": {"position": tool}, "work": {"position": work}}},
+        {"request": {"kind": "ptp", "target": {"position": list(HOME)}}},
+    ]}))  # fmt: skip
+    rrd = tmp_path / "frames.rrd"
+    out = subprocess.run(
+        [sys.executable, "-m", "service.cli", "run", str(script), "--json", "--rerun-save",
+         str(rrd)], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    rec = Recording(rrd)
+    for entity, where in (("robot/platform/tool", tool), ("robot/work", work)):
+        s = rec.series(entity, "Transform3D:translation")
+        assert len(s) == 2
+        np.testing.assert_allclose(np.asarray(s.values)[0], where, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(s.values)[1], [0, 0, 0], atol=1e-12)
