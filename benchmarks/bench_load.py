@@ -40,6 +40,8 @@ class LoadResult:
     queries: int  # sent
     replies: list[int] = field(default_factory=list)  # replies per query (must be 1 each)
     failures: list[str] = field(default_factory=list)  # queries without exactly one ok reply
+    busy: int = 0  # checks refused at once as "busy" (documented: a reply, not a failure)
+    check_latency: list[float] = field(default_factory=list)  # [s] per check query
     latency: list[float] = field(default_factory=list)  # [s] per query
     motions: list[str] = field(default_factory=list)  # how each motion ended
     late: int = 0  # setpoints that reached the drives after their time
@@ -55,11 +57,14 @@ class LoadResult:
     def table(self) -> str:
         lat = np.array(self.latency or [np.nan]) * 1e3
         answered = len(self.replies) - len(self.failures)
+        chk = np.array(self.check_latency or [np.nan]) * 1e3
         return "\n".join(
             [
-                f"queries answered (one ok reply each): {answered} of {self.queries}",
+                f"queries answered (one reply each, ok or a 'busy' check): {answered} of "
+                f"{self.queries}; checks refused busy: {self.busy}",
                 f"reply latency: p50 {np.median(lat):.1f} ms, p99 {np.percentile(lat, 99):.1f} "
-                f"ms, max {lat.max():.1f} ms",
+                f"ms, max {lat.max():.1f} ms; checks alone: p50 {np.median(chk):.1f} ms, "
+                f"p99 {np.percentile(chk, 99):.1f} ms",
                 f"motions: {self.motions.count('motion_finished')} finished of "
                 f"{len(self.motions)} ({sorted(set(self.motions))})",
                 f"setpoints streamed: {self.setpoints}; late at the drives: {self.late}, of "
@@ -108,10 +113,16 @@ def run_load(
             with lock:
                 res.replies.append(len(got))
                 res.latency.append(dt)
+                if name == "check":
+                    res.check_latency.append(dt)
                 if len(got) != 1 or len(oks) != 1:
                     res.failures.append(f"client {i} query {k} ({name}): {len(got)} replies")
                 elif not oks[0].get("ok"):
-                    res.failures.append(f"client {i} query {k} ({name}): {oks[0]['error']}")
+                    err = oks[0]["error"]
+                    if err.get("details", {}).get("status") == "busy":
+                        res.busy += 1
+                    else:
+                        res.failures.append(f"client {i} query {k} ({name}): {err}")
 
     threads = [threading.Thread(target=client, args=(i,)) for i in range(clients if kinds else 0)]
     for t in threads:
