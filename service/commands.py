@@ -122,7 +122,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             lcfg = LockstepConfig(sim_timeout=args.sim_timeout, until=args.until, pace=args.pace)
             sim = LockstepDrives(robot, session, args.robot_id, lcfg, plant)
         else:
-            sim = SimulatedDrives(robot, session, args.robot_id, SimConfig(args.watchdog), plant)
+            scfg = SimConfig(watchdog_timeout=args.watchdog)
+            sim = SimulatedDrives(robot, session, args.robot_id, scfg, plant)
         freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
@@ -481,7 +482,10 @@ def add_plant_args(p: argparse.ArgumentParser) -> None:
                    help="switch the wrench on this long after start [s]")  # fmt: skip
     g.add_argument("--force-limit", type=float, help="drive saturation [N] (default: the robot's)")
     g.add_argument(
-        "--watchdog", type=float, default=0.15, help="brake after this long without setpoints [s]"
+        "--watchdog",
+        type=float,
+        default=0.02,
+        help="wall clock: brake after the setpoint buffer has been empty this long [s]",
     )
     g.add_argument("--seed", type=int, default=0)
 

@@ -25,9 +25,15 @@ class ServiceConfig:
     """Timing and supervision settings of the service [SI]."""
 
     dt: float = 1e-3  # setpoint period
-    lookahead: float = 0.020  # how far ahead of now setpoints are sent (≤ 20 ms)
-    tick: float = 0.004  # streaming period
-    state_period: float = 0.010  # ~100 Hz state messages
+    # Wall clock: the drives' setpoint buffer is kept this far ahead of now, longer than a
+    # host freeze (slow-host: 20-120 ms), and refilled in messages of ``refill``; a stop or
+    # a retarget still takes effect at once (a batch supersedes from its first timestamp).
+    lookahead: float = 0.300
+    refill: float = 0.100
+    react: float = 0.004  # wall clock: a stop, or a motion from rest, starts this soon
+    sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
+    tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
+    state_period: float = 0.020  # ~50 Hz state messages
     splice_margin: float = 0.030  # a replacement starts this far after the request
     feedback_timeout: float = 0.250  # feedback older than this while enabled: fault (a shared
     # 2-core machine stalls Python processes for 100 ms now and then; a real drive bus

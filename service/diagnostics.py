@@ -55,9 +55,9 @@ Entity tree::
     sliders/q_cmd, qd_cmd      commanded position [m] and speed [m/s]: every sample sent
     forces/tau_ff              commanded feedforward force [N]: every sample sent
     sliders/q, sliders/qd      measured (the drives' 1 kHz feedback)
-    errors/following           following error q − q_cmd [m] (state, ~100 Hz)
+    errors/following           following error q − q_cmd [m] (state, ~50 Hz)
     platform/pose_cmd          x, y, z [m], roll, pitch, yaw [rad] planned, 1 ms
-    platform/pose_est          the same estimated from feedback (state, ~100 Hz)
+    platform/pose_est          the same estimated from feedback (state, ~50 Hz)
     platform/condition         Jacobian condition number of the estimated pose (3-D rate)
     timing/lead                t_sample − t_send of a batch's first and last sample [s]
     timing/period              time between two setpoint batches sent [s]
@@ -425,11 +425,20 @@ class Recorder:
     def _convert_feedback(self, fb: list[dict[str, Any]]) -> None:
         if not fb:
             return
-        self._list("fb.t").extend(map(itemgetter("t"), fb))
-        self._list("fb.q").extend(chain.from_iterable(map(itemgetter("q"), fb)))
-        self._list("fb.qd").extend(chain.from_iterable(map(itemgetter("qd"), fb)))
+        # A message holds one sample, or a frame of them (the wall-clock drives).
+        frames = [m.get("frame") or {k: [m[k]] for k in ("t", "q", "qd")} for m in fb]
+        self._list("fb.t").extend(chain.from_iterable(f["t"] for f in frames))
+        for k in ("q", "qd"):
+            self._list(f"fb.{k}").extend(
+                chain.from_iterable(chain.from_iterable(f[k] for f in frames))
+            )
         if "late_samples" in fb[-1]:  # the simulated drives count late setpoints
-            self._list("fb.late").extend(m.get("late_samples", -1) for m in fb)
+            self._list("fb.late").extend(
+                chain.from_iterable(
+                    [m.get("late_samples", -1)] * len(f["t"])
+                    for m, f in zip(fb, frames, strict=True)
+                )
+            )
 
     def _convert_states(self, states: list[dict[str, Any]]) -> None:
         if not states:

@@ -196,7 +196,7 @@ class Commands:
                     # first samples go out at once, well before they are due).
                     # Not before the timeline comes to rest (a motion may still run
                     # now that ends before idle_from).
-                    soonest = ctx.now() + cfg.lookahead / 2
+                    soonest = ctx.now() + cfg.react
                     rest_from = max((g.end + cfg.dt for g in tl.segments), default=soonest)
                     t_start = tl.grid(max(soonest, rest_from))
                 if ctx.now() < t_start - cfg.dt:

@@ -30,7 +30,7 @@ import zenoh
 from control.errors import PrrsError
 from service.client import Client
 from service.network import make_config
-from service.protocol import keys
+from service.protocol import decode, keys
 from service.realtime import die_with_parent
 
 
@@ -130,7 +130,7 @@ class LocalStack:
 
     def _recorder(self, store: list[dict[str, Any]]) -> Callable[[zenoh.Sample], None]:
         def on(sample: zenoh.Sample) -> None:
-            msg = json.loads(sample.payload.to_bytes())
+            msg = decode(sample.payload.to_bytes())
             msg["_received"] = time.monotonic()  # for lateness and jitter measurements
             with self._lock:
                 store.append(msg)

@@ -5,12 +5,14 @@ This file wires the rooms together: :mod:`service.stream` (the timeline and the 
 :mod:`service.supervisor` (feedback, faults, how motions end, the state message),
 :mod:`service.handlers` (the answers to requests), sharing :mod:`service.context`.
 
-Threads: zenoh's callback threads only enqueue queries (a zenoh thread that waits, for a
-plan or for the interpreter lock, holds up the network I/O of the setpoints too) and
-deliver the feedback; one thread per queryable answers its queries in order; plans are
+Threads: zenoh's callback threads only enqueue queries and feedback, and never take the
+service's lock: a zenoh thread that waits (for a plan, or for the lock while the streaming
+thread publishes setpoints) holds up the network I/O of the setpoints too (measured: a
+put blocked 31 ms while the first feedback's callback waited for the lock); one thread
+per queryable answers its queries in order; plans are
 made in two child processes (:mod:`service.planning`: one for motions, one for checks),
 so the interpreter lock stays free for the streaming thread, which publishes setpoints
-with a short lookahead, the state at ~100 Hz, and runs the supervision (feedback timeout,
+with a short lookahead, the state at ~50 Hz, and runs the supervision (feedback timeout,
 following error, the last-line guard). The timeline and the mode are shared under one
 lock; requests that change the motion are serialized. Events are numbered, kept and
 published by a thread of their own (:mod:`service.events`); how a motion ended is told
@@ -18,8 +20,9 @@ from the feedback (:mod:`service.outcomes`).
 
 Two clocks (``ServiceConfig.clock``):
 
-- ``wall``: the service clock is CLOCK_MONOTONIC; the stream wakes every tick and sends
-  setpoints a lookahead ahead of now. The drives run in real time.
+- ``wall``: the service clock is CLOCK_MONOTONIC; the stream wakes for each frame of
+  feedback and keeps the drives' setpoint buffer a lookahead ahead of now. The drives run
+  in real time.
 - ``sim``: the drives own time (:mod:`service.drives.lockstep`). ``now`` is the time of the
   latest feedback processed; the stream is driven by feedback, one thread in feedback
   order, sending setpoints up to the lookahead ahead of it. While a request is planned,
@@ -51,7 +54,7 @@ from service.context import NodeContext, Observer, ServiceConfig
 from service.events import EventLog
 from service.handlers import Commands
 from service.planning import PlannerProcess
-from service.protocol import encode, error_reply, internal_error_reply, keys
+from service.protocol import encode, encode_stream, error_reply, internal_error_reply, keys
 from service.realtime import realtime_thread
 from service.stream import Stream
 from service.supervisor import Supervisor
@@ -81,15 +84,16 @@ class MotionService:
         self.keys = keys(robot_id)
         self.ctx = NodeContext(robot, cfg, EventLog(session, self.keys["events"]), observers or [])
         # Observers' messages (state) are dropped on a congested link rather than hold up
-        # the streaming thread. Setpoints keep zenoh's default on the wall clock: congestion
-        # control DROP (a busy subscriber's link lost some: measured gaps of 2-56 ms in
-        # what the tests' recorder received, and setpoints the drives missed). On the sim
-        # clock nothing may be lost: a lost batch would stop time.
-        drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
-        pub_cmd = session.declare_publisher(
-            self.keys["cmd"], congestion_control=block if self.ctx.sim else drop
+        # the streaming thread. Setpoints are never dropped (congestion control BLOCK): the
+        # drives buffer them, and a batch lost from the middle of the buffer would leave a
+        # hole that brakes them (measured with DROP: the first refill's burst of 13
+        # messages lost some, and the drives braked 21 ms later). On the sim clock a lost
+        # batch would stop time.
+        block = zenoh.CongestionControl.BLOCK
+        pub_cmd = session.declare_publisher(self.keys["cmd"], congestion_control=block)
+        self._pub_state = session.declare_publisher(
+            self.keys["state"], congestion_control=zenoh.CongestionControl.DROP
         )
-        self._pub_state = session.declare_publisher(self.keys["state"], congestion_control=drop)
         self._pub_alive = session.declare_publisher(self.keys["alive"])
         self.stream = Stream(self.ctx, pub_cmd)
         self.supervisor = Supervisor(self.ctx, self.stream)
@@ -103,9 +107,10 @@ class MotionService:
         self._inboxes: dict[str, queue.SimpleQueue[zenoh.Query | None]] = {
             name: queue.SimpleQueue() for name in handlers
         }
-        on_feedback = self._feedback_inbox.put if self.ctx.sim else self._on_feedback
         self._entities: list[Any] = [
-            session.declare_subscriber(self.keys["feedback"], self._sample_bytes(on_feedback)),
+            session.declare_subscriber(
+                self.keys["feedback"], self._sample_bytes(self._feedback_inbox.put)
+            ),
             session.declare_subscriber(self.keys["alive"], self._on_alive),
         ] + [session.declare_queryable(self.keys[n], box.put) for n, box in self._inboxes.items()]
         stream = self._stream_sim if self.ctx.sim else self._stream_wall
@@ -199,43 +204,48 @@ class MotionService:
         if who == "drives":
             self.supervisor.heard = time.monotonic()
 
-    def _on_feedback(self, payload: bytes) -> None:
-        """Wall clock: feedback is taken on zenoh's thread as it comes."""
-        parsed = self.supervisor.parse(payload)
-        if parsed is not None:
-            self.supervisor.take(*parsed)
-
     # ---- the streaming thread --------------------------------------------------------
 
     def _publish_state(self, now: float) -> None:
         msg = self.supervisor.state_message(now)
-        self._pub_state.put(encode(msg))
+        self._pub_state.put(encode_stream(msg))
         self.ctx.observe("state", msg)
 
     def _stream_wall(self) -> None:
-        """The stream on the wall clock: a tick every ``cfg.tick`` seconds."""
+        """The stream on the wall clock: it wakes for each frame of feedback (or after
+        ``cfg.tick`` without one), takes what came, keeps the drives' buffer a lookahead
+        ahead, supervises and publishes the state. One wake-up per frame, not a timer of
+        its own as well: on this 2-core VM a wake-up costs more than the work it does."""
         realtime_thread()
-        ctx, stream, sup = self.ctx, self.stream, self.supervisor
-        next_tick = ctx.now()
-        next_state = next_tick
+        ctx, stream, sup, inbox = self.ctx, self.stream, self.supervisor, self._feedback_inbox
+        next_state = ctx.now()
         while not self._stop_event.is_set():
-            now = ctx.now()
             try:
+                payloads = [inbox.get(timeout=self.cfg.tick)]
+            except queue.Empty:
+                payloads = []
+            while True:  # and whatever else came meanwhile
+                try:
+                    payloads.append(inbox.get_nowait())
+                except queue.Empty:
+                    break
+            if None in payloads:
+                return
+            try:
+                for payload in filter(None, payloads):
+                    parsed = sup.parse(payload)
+                    if parsed is not None:
+                        sup.take(*parsed)
+                now = ctx.now()
                 if stream.timeline is not None:
                     stream.send(now)
                     sup.supervise(now)
                     sup.finish(now)
                 if now >= next_state:
                     self._publish_state(now)
-                    next_state = now + self.cfg.state_period
+                    next_state = max(next_state + self.cfg.state_period, now)
             except Exception:
-                log.exception("streaming tick failed")
-            next_tick += self.cfg.tick
-            delay = next_tick - ctx.now()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_tick = ctx.now()
+                log.exception("streaming step failed")
 
     def _stream_sim(self) -> None:
         """The stream on the sim clock: one feedback at a time, in order (see the module)."""
@@ -260,7 +270,7 @@ class MotionService:
                 idle = parsed is None or (
                     parsed[0].get("repeat")
                     and stream.timeline is not None
-                    and parsed[1] <= ctx.sim_now
+                    and parsed[1][-1] <= ctx.sim_now
                 )
                 if idle:  # nothing new (a timeout, or the drives wait and say so)
                     if stream.timeline is not None:
@@ -271,7 +281,7 @@ class MotionService:
                 assert parsed is not None
                 msg, t, q, qd = parsed
                 with ctx.lock:
-                    ctx.sim_now = max(ctx.sim_now, t)
+                    ctx.sim_now = max(ctx.sim_now, float(t[-1]))
                     sup.take(msg, t, q, qd)
                     now = ctx.sim_now
                     stream.send(now)

@@ -12,7 +12,7 @@ Queryables (exactly one reply per query):
   ``{ns}/config``  the settings (``{}``) or set them (``{"soft_limits": null | BOX}``)
   ``{ns}/config/read``  the settings only (a key of its own: observers may read it)
   ``{ns}/travel``  how far along a 6-D direction: ``{"direction": [6], "from": POSE?}``
-Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (~100 Hz), ``{ns}/events``.
+Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (~50 Hz), ``{ns}/events``.
 Subscription: ``{ns}/feedback`` from the drives.
 
 On the simulated clock (``--clock sim``) the drives own time, and two more keys exist:
@@ -28,6 +28,7 @@ import json
 from typing import Any
 
 import numpy as np
+import orjson
 
 from control.errors import PrrsError
 
@@ -106,8 +107,36 @@ def encode(msg: Any) -> bytes:
     return json.dumps(msg, separators=(",", ":"), default=_plain, allow_nan=False).encode()
 
 
+def encode_stream(msg: Any) -> bytes:
+    """Compact JSON bytes of a high-rate message (setpoints, feedback, state) by orjson:
+    ~20× faster than :func:`encode` (measured: 9 µs against 193 µs for a feedback frame),
+    which is most of what streaming costs at 1 kHz. orjson writes NaN as null, so this is
+    only for messages whose numbers are known finite (the guard checked the setpoints;
+    the drives send non-finite feedback by :func:`encode_nan`)."""
+    return orjson.dumps(msg, default=_plain, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def encode_measured(msg: Any, *arrays: np.ndarray) -> bytes:
+    """A message of measurements (feedback) by :func:`encode_stream` when ``arrays`` are
+    finite, else by :func:`encode_nan`, so that broken numbers arrive as NaN, not null."""
+    if all(np.isfinite(a).all() for a in arrays):
+        return encode_stream(msg)
+    return encode_nan(msg)
+
+
+def encode_nan(msg: Any) -> bytes:
+    """JSON with NaN and Infinity written as such (non-standard, as Python's json reads
+    them): a message that must show its non-finite numbers, such as broken feedback."""
+    return json.dumps(msg, separators=(",", ":"), default=_plain).encode()
+
+
 def decode(payload: bytes) -> Any:
-    return json.loads(payload)
+    """JSON from the network: by orjson (~9× faster), or by Python's json for what orjson
+    refuses (NaN and Infinity tokens, integers beyond 64 bits)."""
+    try:
+        return orjson.loads(payload)
+    except orjson.JSONDecodeError:
+        return json.loads(payload)
 
 
 def pose_dict(position: np.ndarray, rpy: np.ndarray) -> dict[str, list[float]]:

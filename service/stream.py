@@ -1,10 +1,12 @@
 """The commanded side of the service: the timeline, what was sent of it, and sending.
 
-Setpoints go out up to the lookahead ahead of now, each sample through the last-line
-guard. A splice that starts inside what was already sent rewinds the stream (the drives
-replace those samples from the batch's first timestamp on). On the simulated clock the
-stream refills in batches, and sends nothing while a request is being planned
-(:attr:`held`), so time waits for the plan.
+Setpoints go out up to the lookahead ahead of now, in batches, each sample through the
+last-line guard. On the wall clock the lookahead keeps the drives' buffer full across a
+host freeze; a splice that starts inside what was already sent rewinds the stream, and
+the drives replace those samples from the batch's first timestamp on, so a stop takes
+effect when it arrives, not when the buffer ends. On the simulated clock the lookahead is
+short, and nothing is sent while a request is being planned (:attr:`held`), so time waits
+for the plan.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from itertools import chain
 
 import numpy as np
 import zenoh
@@ -21,7 +24,7 @@ from planner.ptp import plan_stop
 from planner.trajectory import PlatformState
 from service.context import NodeContext
 from service.guard import Guard
-from service.protocol import encode
+from service.protocol import encode_stream
 from service.sent import SentHistory
 from service.timeline import Segment, Timeline
 
@@ -40,6 +43,7 @@ class Stream:
         self.held = 0  # sim clock: requests being planned; nothing more is sent
         self.epoch = 0  # counts stops: a motion planned across a stop is not started
         self._seq = 0
+        self._chunk = 1 << 30 if ctx.sim else max(1, round(ctx.cfg.refill / ctx.cfg.dt))
         #: Sent as ``"brake": true`` on every batch: the drives stand on their brakes
         #: (set when a fault stop has ended, cleared by reset).
         self.brake = False
@@ -66,17 +70,27 @@ class Stream:
         with self.ctx.lock:
             return self.sent.commanded_q(t)
 
+    def commanded_q_many(self, t: np.ndarray) -> np.ndarray:
+        """(n, 6) commanded slider positions at the times t (see :class:`SentHistory`)."""
+        with self.ctx.lock:
+            return self.sent.commanded_q_many(t)
+
     def send(self, now: float) -> None:
         """Send the setpoints due up to ``now`` + lookahead that have not gone out yet."""
         ctx, cfg = self.ctx, self.ctx.cfg
         with ctx.lock:  # the timeline too: a reset may replace it (see hold_here)
             tl = self.timeline
             assert tl is not None
-            if ctx.sim and (self.held or self.sent_until > now + cfg.lookahead / 2):
+            ahead = cfg.sim_lookahead if ctx.sim else cfg.lookahead
+            refill = ahead / 2 if ctx.sim else cfg.refill
+            if (ctx.sim and self.held) or self.sent_until > now + ahead - refill:
                 return  # planning (time waits), or enough sent: refill in batches
             if not self.sent:  # nothing sent since a hold began: start on time
                 self.sent_until = max(self.sent_until, tl.grid(now))
-            for run in tl.samples(self.sent_until, now + cfg.lookahead):
+            # Wall clock: small messages, so the first of a refill after a splice (a stop)
+            # is on its way at once, not after the whole lookahead is encoded.
+            pieces = (r.chunks(self._chunk) for r in tl.samples(self.sent_until, now + ahead))
+            for run in chain.from_iterable(pieces):
                 problem = self.guard.check(run)
                 if problem is not None:
                     stopping = tl.segment_at(float(run.t[0]))
@@ -88,7 +102,7 @@ class Stream:
                 msg = {"seq": self._seq, "samples": run.to_messages(), "motion_id": run.motion_id}
                 if self.brake:
                     msg["brake"] = True
-                self._pub.put(encode(msg))
+                self._pub.put(encode_stream(msg))
                 self._seq += 1
                 self.sent_until = float(run.t[-1])
                 self.sent.extend(run)
@@ -124,8 +138,8 @@ class Stream:
                 replaced = self.splice([segment])
                 self.send(ctx.now())
                 return segment, replaced
-        for attempt in range(5):  # each retry allows more time
-            t_start = tl.grid(ctx.now() + cfg.lookahead * (1 + attempt))
+        for attempt in range(6):  # each retry allows twice the time
+            t_start = tl.grid(ctx.now() + cfg.react * 2**attempt)
             with ctx.lock:
                 state = tl.state_at(t_start)
             stop = plan_stop(robot, state, dt=cfg.dt, model=cfg.model)

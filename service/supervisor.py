@@ -9,7 +9,6 @@ motion is refused until reset. How each motion ended is decided here from the fe
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from typing import Any
@@ -20,13 +19,13 @@ from control.errors import PlanningFailedError, PrrsError
 from control.kinematics import forward_kinematics
 from service.context import NodeContext
 from service.outcomes import GoalMonitor
-from service.protocol import pose_dict
+from service.protocol import decode, pose_dict
 from service.stream import Stream
 from service.timeline import Segment
 
 log = logging.getLogger("prrs.service")
 
-Feedback = tuple[dict[str, Any], float, np.ndarray, np.ndarray]  # msg, t, q, q̇
+Feedback = tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray]  # msg, t, q, q̇ (batch)
 
 
 class Supervisor:
@@ -45,30 +44,39 @@ class Supervisor:
         self._failed: dict[str, dict[str, str]] = {}  # motion id → why, for a fault's
         self._stops_pending: list[tuple[float, str]] = []  # (end time, reason) of stops
         self._pose_estimate: tuple[np.ndarray, np.ndarray] | None = None
+        self._pose_of: tuple[np.ndarray, dict[str, list[float]]] | None = None  # q → pose
         stream.refused = self.fault_later
 
     # ---- feedback --------------------------------------------------------------------
 
     def parse(self, payload: bytes) -> Feedback | None:
+        """A feedback message as (msg, t (n,), q (n, 6), q̇ (n, 6)), oldest sample first:
+        the drives' ``frame`` when they batch (the wall clock), else the one sample ``t``,
+        ``q``, ``qd``."""
         try:
-            msg = json.loads(payload)
-            q = np.asarray(msg["q"], dtype=float).reshape(6)
-            qd = np.asarray(msg["qd"], dtype=float).reshape(6)
-            t = float(msg["t"])
+            msg = decode(payload)
+            cols = msg.get("frame") or {k: [msg[k]] for k in ("t", "q", "qd")}
+            t = np.asarray(cols["t"], dtype=float).reshape(-1)
+            q = np.asarray(cols["q"], dtype=float).reshape(len(t), 6)
+            qd = np.asarray(cols["qd"], dtype=float).reshape(len(t), 6)
+            if len(t) == 0:
+                raise ValueError("an empty frame")
         except Exception:
             log.warning("malformed feedback ignored")
             return None
-        if not (np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(t)):
+        if not (np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(t).all()):
             self.fault_later("feedback_invalid", "feedback holds NaN or inf")
             return None
         return msg, t, q, qd
 
-    def take(self, msg: dict[str, Any], t: float, q: np.ndarray, qd: np.ndarray) -> None:
+    def take(self, msg: dict[str, Any], t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        """One feedback message (see :meth:`parse`): every sample's following error, the
+        latest sample as the robot's state."""
         braked = bool(msg.get("braked", False))
         with self.ctx.lock:
-            self.feedback = (t, q, qd, self.ctx.now())
+            self.feedback = (float(t[-1]), q[-1], qd[-1], self.ctx.now())
             if self.stream.timeline is None:
-                self.stream.hold_here(q)
+                self.stream.hold_here(q[-1])
                 if braked:  # e.g. a restart after the old service died mid-motion
                     self.fault = {
                         "code": "drives_braked",
@@ -90,29 +98,46 @@ class Supervisor:
         fb = self.feedback
         return fb is None or self.ctx.now() - fb[3] > cfg.feedback_timeout
 
-    def _check_following(self, t: float, q: np.ndarray) -> None:
-        """Every feedback sample against the setpoint the drives had then: a jump or a
-        push shows in the one sample it happens in, not only if a tick samples it."""
-        q_cmd = self.stream.commanded_q(t)
-        if q_cmd is None or self.fault is not None:
+    def _check_following(self, t: np.ndarray, q: np.ndarray) -> None:
+        """Every feedback sample (t (n,), q (n, 6)) against the setpoint the drives had
+        then: a jump or a push shows in the one sample it happens in, not only if a tick
+        samples it."""
+        if self.fault is not None:
             return
+        q_cmd = self.stream.commanded_q_many(t)
+        known = ~np.isnan(q_cmd[:, 0])
+        if not known.any():
+            return
+        t, q, q_cmd = t[known], q[known], q_cmd[known]
         err = np.abs(q - q_cmd)
+        worst = err.max(axis=1)
         tl = self.stream.timeline
-        seg = tl.segment_at(t) if tl is not None else None
-        if seg is None or seg.motion_id is not None:  # stops are nobody's motion
-            self.goals.note_following(None if seg is None else seg.motion_id, float(err.max()))
+        if tl is not None:
+            first, last = tl.segment_at(float(t[0])), tl.segment_at(float(t[-1]))
+            if first is last:  # one segment (or the hold) for the whole batch, as a rule
+                self._note_following(first, float(worst.max()))
+            else:
+                for k in range(len(t)):
+                    self._note_following(tl.segment_at(float(t[k])), float(worst[k]))
         limit = self.ctx.cfg.following_error_limit
-        if err.max() > limit:
-            i = int(np.argmax(err))
+        over = np.flatnonzero(worst > limit)
+        if len(over):
+            k = int(over[0])
+            i = int(np.argmax(err[k]))
             self.fault_later(
                 "following_error",
-                f"slider {i + 1} following error {err[i] * 1e3:.2f} mm over {limit * 1e3:.2f} mm",
+                f"slider {i + 1} following error {err[k, i] * 1e3:.2f} mm over "
+                f"{limit * 1e3:.2f} mm",
                 slider=i + 1,
-                error=float(err[i]),
-                at=t,
-                measured=q.tolist(),
-                commanded=q_cmd.tolist(),
+                error=float(err[k, i]),
+                at=float(t[k]),
+                measured=q[k].tolist(),
+                commanded=q_cmd[k].tolist(),
             )
+
+    def _note_following(self, seg: Segment | None, error: float) -> None:
+        if seg is None or seg.motion_id is not None:  # stops are nobody's motion
+            self.goals.note_following(None if seg is None else seg.motion_id, error)
 
     # ---- faults and stops ------------------------------------------------------------
 
@@ -235,11 +260,14 @@ class Supervisor:
         if self.fault is not None and mode != "stopping":
             mode = "fault"
         pose = None
-        if fb is not None:
+        if fb is not None and self._pose_of is not None and np.array_equal(fb[1], self._pose_of[0]):
+            pose = self._pose_of[1]  # at rest the sliders often do not move at all
+        elif fb is not None:
             try:
                 fk = forward_kinematics(self.ctx.robot, fb[1], self._pose_estimate)
                 self._pose_estimate = (fk.position, fk.rotation)
                 pose = pose_dict(fk.position, fk.rpy)
+                self._pose_of = (fb[1], pose)
             except PrrsError:
                 pose = None
         q_cmd_fb = self.stream.commanded_q(fb[0]) if fb is not None else None

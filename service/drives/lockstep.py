@@ -35,7 +35,7 @@ from control.pose import Pose
 from control.robot import Robot
 from planner.request import decode_json
 from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
-from service.protocol import encode, error_reply, keys
+from service.protocol import encode, encode_measured, error_reply, keys
 
 log = logging.getLogger("prrs.sim")
 
@@ -248,7 +248,7 @@ class LockstepDrives:
             "true_rotation": R.ravel().tolist(),
         }
         self._last_msg = msg
-        self._pub.put(encode(msg))
+        self._pub.put(encode_measured(msg, q, qd))
 
     def _run(self) -> None:
         plant, dt = self.plant, self.cfg.period

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from service.realtime import children_ignore_sigint, die_with_parent
 
-#: A gap of the witness's 1 ms sleep loop beyond this [s] is reported as a stall.
+#: A gap of the witness's sleep loop beyond its period plus this [s] is reported as a stall.
 THRESHOLD = 0.003
 
 
@@ -77,7 +77,9 @@ class StallWitness:
     zenoh runtime and callback) on either CPU.
     """
 
-    def __init__(self, period: float = 1e-3, memory: float = 30.0) -> None:
+    def __init__(self, period: float = 4e-3, memory: float = 30.0) -> None:
+        # 4 ms, not 1: each witness then costs ~1 % of a core instead of ~4 % (measured),
+        # and sees every stall over 7 ms; the setpoint buffer hides shorter ones anyway.
         ctx = multiprocessing.get_context("spawn")
         ours, theirs = ctx.Pipe(duplex=False)
         self._procs = [

@@ -1,22 +1,28 @@
 """``prrs sim``: the MuJoCo plant behind six simulated drives, as a zenoh node.
 
-It subscribes to ``{ns}/cmd``, queues the setpoints by their timestamps (the service
-clock, CLOCK_MONOTONIC of this host), plays them through the drive model in real time and
-publishes ``{ns}/feedback`` every control period. Like a real drive it brakes by itself
-when no setpoint covers the present for longer than its watchdog timeout, and stays braked
-until a setpoint arrives that holds still where the sliders are (re-enable).
+Like a buffered PVT (interpolated-position) drive: it subscribes to ``{ns}/cmd`` and keeps
+the setpoints in a buffer by their timestamps (the service clock, CLOCK_MONOTONIC of this
+host); a batch supersedes what the buffer holds from the batch's first timestamp on, so
+a stop or a retarget takes effect as soon as it arrives, however far ahead the buffer
+reaches. It plays the buffer in real time and brakes by itself when the buffer has run
+empty (underrun) for longer than its watchdog timeout, and stays braked until a setpoint
+arrives that holds still where the sliders are (re-enable). Gaps between messages do not
+matter while the buffer covers the present: the service keeps it a lookahead ahead,
+longer than a host freeze (``ServiceConfig.lookahead``).
 
-A real drive runs in hard real time; this one runs on a shared machine that stands still
-for 10-260 ms now and then (service/stalls.py). So that a stall of the *simulation* does
-not show up as a tracking error of the robot, the physics advances only over time its
-setpoints cover, and waits for late ones up to the watchdog timeout, not counting the
-time its own loop stood still (while the whole machine stands, no setpoint can come: a
-real drive's watchdog would not have seen that time pass). Plant time may then lag the
-wall clock briefly and catches up. Lateness is not hidden: every setpoint that arrives
-after its timestamp is counted and published with the feedback (``late_samples``), and
-so are those of them that a host stall explains (``late_in_host_stalls``, with the
-stalls a witness process saw: :mod:`service.drives.stalls`). Both are counted 0.1 s after the
-setpoint arrived, once the witness has reported the stalls up to then.
+Like a drive's cyclic frame, it wakes every ``frame`` seconds, steps the physics in 1 ms
+steps up to the present (catching up after the process stood still) and publishes
+``{ns}/feedback`` once per frame: the latest measurement in ``t``, ``q``, ``qd`` and every
+step's measurement since the previous message in ``frame`` (``{"t": [n], "q": [n][6],
+"qd": [n][6]}``, oldest first, the last being ``t``, ``q``, ``qd``).
+
+Lateness is not hidden: every setpoint that arrives after its timestamp is counted and
+published with the feedback (``late_samples``), and so are those of them that a host stall
+explains (``late_in_host_stalls``, with the stalls a witness process saw:
+:mod:`service.drives.stalls`). Both are counted 0.1 s after the setpoint arrived, once the
+witness has reported the stalls up to then. ``brakes`` counts the times the drives braked
+by themselves (underrun, overload), and ``superseded`` is ``[first t, arrival time]`` of
+the latest batch that replaced buffered setpoints (how long a stop took to reach them).
 """
 
 from __future__ import annotations
@@ -32,12 +38,12 @@ import numpy as np
 import zenoh
 
 from control.errors import PrrsError
-from control.plant import MujocoPlant, PlantConfig
+from control.plant import Measurement, MujocoPlant, PlantConfig, PlantTrace
 from control.pose import Pose
 from control.robot import Robot
 from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
 from service.drives.stalls import StallWitness, late_by_stall
-from service.protocol import encode, keys
+from service.protocol import encode_measured, keys
 from service.realtime import realtime_thread
 
 log = logging.getLogger("prrs.sim")
@@ -45,8 +51,9 @@ log = logging.getLogger("prrs.sim")
 
 @dataclass(frozen=True)
 class SimConfig:
-    period: float = 1e-3  # feedback period [s]
-    watchdog_timeout: float = 0.15  # [s] without a covering setpoint: brake
+    period: float = 1e-3  # physics and control period [s]
+    frame: float = 0.020  # feedback is published once per frame [s]
+    watchdog_timeout: float = 0.02  # [s] with the setpoint buffer empty: brake
     start: Pose | None = None  # where the robot is when the node starts (default home)
     # How late setpoints are told late by host stalls: see service.drives.stalls.late_by_stall.
     stall_window: float = 0.020
@@ -83,7 +90,9 @@ class SimulatedDrives:
         self.late_in_host_stalls = 0  # of them, those a host stall explains
         self._late: list[tuple[float, float]] = []  # (due, arrived), not yet classified
         self.witness = StallWitness()
-        self._gaps: deque[tuple[float, float]] = deque(maxlen=1000)  # (from, to) of _run's
+        self.brakes = 0
+        self._arrivals: deque[tuple[float, float, float]] = deque(maxlen=3)  # first, last, at
+        self.superseded: tuple[float, float] | None = None  # (first t, arrived)
         self._pub = session.declare_publisher(self.keys["feedback"])
         self._sub = session.declare_subscriber(self.keys["cmd"], self._on_cmd)
         self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
@@ -106,6 +115,8 @@ class SimulatedDrives:
             log.warning("malformed setpoints ignored: %s", exc)
             return
         with self._lock:
+            if len(batch.t):
+                self._arrivals.append((float(batch.t[0]), float(batch.t[-1]), arrived))
             self._late.extend((float(t), arrived) for t in batch.t[batch.t < arrived])
             if brake:  # the service's fault stop has ended: stand on the brakes
                 if not self.plant.braked:
@@ -120,6 +131,8 @@ class SimulatedDrives:
                 pose = self.plant.pose()
                 self.plant.reset((pose[0], pose[1]), t0=self.plant.now)
                 log.info("drives re-enabled at t = %.3f", self.plant.now)
+            if len(batch.t) and batch.t[0] < self.plant.covered_until:
+                self.superseded = (float(batch.t[0]), arrived)
             try:
                 self.plant.command(batch)
             except PrrsError as exc:
@@ -143,55 +156,73 @@ class SimulatedDrives:
         self.late_samples += len(ready)
         self.late_in_host_stalls += int(stalled.sum())
 
-    def _stood_still(self, since: float) -> float:
-        """How long this loop did not run since ``since`` [s] (its own gaps)."""
-        return sum(b - max(a, since) for a, b in self._gaps if b > since)
-
     def _run(self) -> None:
         realtime_thread()
-        next_t = last = time.monotonic()
+        cfg = self.cfg
+        next_wake = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
-            if now - last > self.cfg.period + 0.005:  # this loop was held up: note how long
-                self._gaps.append((last + self.cfg.period, now))
-            last = now
             with self._lock:
-                target = next_t
-                covered = self.plant.covered_until
-                # The watchdog counts only time this loop ran: a real drive never stands
-                # still, and while the whole machine does, no setpoint can come.
-                patience = self.cfg.watchdog_timeout + self._stood_still(covered)
-                if not self.plant.braked and covered < target < covered + patience:
-                    target = max(self.plant.now, covered)  # wait for the late setpoints
                 was_braked = self.plant.braked
-                self.plant.advance(target)
+                # Up to the present on the 1 ms grid: after the process stood still, the
+                # physics catches up on the setpoints the buffer holds.
+                stepped = self.plant.advance(math.floor(now / cfg.period) * cfg.period,
+                                             loop_errors=False)  # fmt: skip
+                steps = stepped if len(stepped.t) else None  # woke early: nothing new
                 if self.plant.braked and not was_braked:
+                    self.brakes += 1
                     log.warning(
-                        "drives braked at t = %.3f: %s", self.plant.now, self.plant.brake_reason
-                    )
+                        "drives braked at t = %.3f: %s (the last batches: %s)",
+                        self.plant.now, self.plant.brake_reason,
+                        ", ".join(f"{a:.3f}-{b:.3f} came at {c:.3f}" for a, b, c in self._arrivals),
+                    )  # fmt: skip
                 self.plant.clear_history()
-                self._classify_late(next_t)
+                self._classify_late(now)
                 m = self.plant.measure()
                 braked = self.plant.braked
                 p, R = self.plant.pose()
-            # Beyond the protocol's t, q, qd: the simulation's ground truth, for tests and
-            # diagnostics (a real drive cannot know the platform pose).
-            msg = {
-                "t": m.t,
-                "q": m.q.tolist(),
-                "qd": m.qd.tolist(),
-                "braked": braked,
-                "late_samples": self.late_samples,
-                "late_in_host_stalls": self.late_in_host_stalls,
-                "host_stalls": self.witness.count,
-                "host_stall_longest": self.witness.longest,
-                "true_position": p.tolist(),
-                "true_rotation": R.ravel().tolist(),
-            }
-            self._pub.put(encode(msg))
-            next_t += self.cfg.period
-            delay = next_t - time.monotonic()
+                superseded = self.superseded
+            if steps is not None:
+                self._publish(steps, m, braked, p, R, superseded)
+            next_wake += cfg.frame
+            delay = next_wake - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.05:  # far behind (a stall): resynchronize instead of racing
-                next_t = time.monotonic()
+                next_wake = time.monotonic()
+
+    def _publish(
+        self,
+        steps: PlantTrace,
+        m: Measurement,
+        braked: bool,
+        p: np.ndarray,
+        R: np.ndarray,
+        superseded: tuple[float, float] | None,
+    ) -> None:
+        """One frame's feedback message (see the module docstring)."""
+        # Row 0 of the steps is the measurement published last time (at their start).
+        q, qd = m.q.tolist(), m.qd.tolist()
+        frame = {
+            "t": [*steps.t[1:].tolist(), m.t],
+            "q": [*steps.q[1:].tolist(), q],
+            "qd": [*steps.qd[1:].tolist(), qd],
+        }
+        # Beyond the protocol's t, q, qd: the simulation's ground truth, for tests and
+        # diagnostics (a real drive cannot know the platform pose).
+        msg = {
+            "t": m.t,
+            "q": q,
+            "qd": qd,
+            "frame": frame,
+            "braked": braked,
+            "brakes": self.brakes,
+            "superseded": None if superseded is None else list(superseded),
+            "late_samples": self.late_samples,
+            "late_in_host_stalls": self.late_in_host_stalls,
+            "host_stalls": self.witness.count,
+            "host_stall_longest": self.witness.longest,
+            "true_position": p.tolist(),
+            "true_rotation": R.ravel().tolist(),
+        }
+        self._pub.put(encode_measured(msg, steps.q, steps.qd, m.q, m.qd))

@@ -144,7 +144,7 @@ def test_the_file_is_complete_and_holds_the_entity_tree_and_the_blueprint(
     # Six boxes and six rods per frame, moving at a rate a viewer can follow (30 Hz).
     boxes = rec.series("robot/sliders", "Boxes3D:centers")
     assert boxes.values.shape[1] == 6 * 3
-    rate = 1.0 / np.median(np.diff(boxes.t))
+    rate = (len(boxes.t) - 1) / (boxes.t[-1] - boxes.t[0])  # frames come from ~50 Hz states
     assert 25.0 <= rate <= 35.0, rate
     kinds = {(v.kind, v.name) for v in rec.views}
     for view in (("3D", "robot"), ("TimeSeries", "slider positions"),

@@ -270,15 +270,16 @@ def _freeze(stack: LocalStack, which: str, seconds: float) -> None:
 def test_drives_braked_mid_motion_are_taken_over_where_they_stand_on_reset(
     tmp_path: Path,
 ) -> None:
-    """The service stalls for 0.5 s mid-motion (SIGSTOP): no setpoints, so the drives'
-    watchdog brakes wherever the robot is. The service sees the braked drives (fault
-    drives_braked) and stops; reset takes over from where the drives stand (they re-enable
-    on a hold there) and the next motion runs."""
+    """The service stalls for 1 s mid-motion (SIGSTOP): its setpoints stop, the drives play
+    what their buffer holds (the 0.3 s lookahead) and then brake on the underrun, wherever
+    the robot is. The service sees the braked drives (fault drives_braked) and stops; the
+    motion ends motion_failed, never motion_finished. Reset takes over from where the
+    drives stand (they re-enable on a hold there) and the next motion runs."""
     s = LocalStack(tmp_path)
     try:
         move = s.client.move([0.0, 0.15, -0.12])
-        time.sleep(0.3)
-        _freeze(s, "serve", 0.5)
+        time.sleep(0.1)
+        _freeze(s, "serve", 1.0)
         fault = s.wait_event("fault", timeout=5)
         assert fault["detail"]["code"] in ("drives_braked", "feedback_lost")
         s.wait_event("stopped", timeout=5)

@@ -14,6 +14,7 @@ import os
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -263,20 +264,24 @@ def test_hostile_requests(stack: LocalStack, name: str, case: str, depth: int) -
 def test_after_the_fuzz_the_service_streamed_and_started_only_what_was_asked(
     stack: LocalStack,
 ) -> None:
-    """Runs last in this module: the stream kept its rate, every motion_started event
+    """Runs last in this module: the stream kept the drives' buffer full, every motion_started event
     belongs to an accepted motion request, and the service still answers."""
     assert LEDGER.cases >= round(5000 * SCALE)
     with stack._lock:
         started = [e["motion_id"] for e in stack.events if e["event"] == "motion_started"]
         msgs = list(stack.cmd)
         late = stack.feedback[-1]["late_samples"]
+        brakes = stack.feedback[-1]["brakes"]
     assert set(started) <= set(LEDGER.accepted)
     assert len(started) == len(LEDGER.accepted)
     # The drives' own count of setpoints that reached them after their timestamp (this
     # process's receive times would also measure its own stalls while it generates cases).
-    t_first = [m["samples"][0]["t"] for m in msgs]
-    span = t_first[-1] - t_first[0]
-    assert len(msgs) >= 0.8 * span / 0.004  # the 4 ms tick held on average
+    # The stream kept the drives' buffer full: every millisecond from the first setpoint
+    # to the last is covered, and the drives never braked.
+    t = stack.stream()["t"]
+    span = t[-1] - t[0]
+    assert np.diff(t).max() < 1.5e-3, np.diff(t).max()
+    assert brakes == 0
     print(f"\nfuzz: {LEDGER.cases} cases, {len(msgs)} setpoint messages over {span:.1f} s, "
           f"{late} setpoints late at the drives")  # fmt: skip
     # Late setpoints are reported, not asserted: under this query load on a 2-core machine

@@ -1,0 +1,308 @@
+"""Soak benchmark on the wall clock: the real processes (``prrs serve --rerun-save``, ``prrs
+sim``) move back and forth for ``--minutes`` while ``--clients`` clients query status and
+check. Run: ``python -m benchmarks.bench_soak --minutes M [--clients 50]``, plain and under
+``../shared/tools/slow-host --cpus 1.0``.
+
+It reports, against the budgets of issue 12 (2-vCPU machine):
+
+- CPU per process (from /proc, % of one core): the service at idle hold (≤ 5 %) and while
+  streaming (≤ 20 %), the simulated drives (≤ 30 %), the diagnostics writer (≤ 5 %), and
+  the planner processes;
+- drive brakes (target 0), setpoints late at the drives: by host stalls and by the service;
+- how every motion ended, and its final error (target: all ``motion_finished`` within
+  0.1 mm);
+- reply latency p50 / p99 of status and of check queries;
+- the request-to-effect latency of stops and retargets: from the client's query to the
+  moment the drives play the first sample of the batch that superseded their buffer;
+- resident memory of each process at the start and at the end of the motion phase
+  (target: ≤ 20 MB growth over 10 minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from benchmarks.proc import tree
+from control import load_robot
+from service.launch import LocalStack
+from service.network import make_config
+from service.protocol import decode
+
+ROBOT = load_robot()
+HOME = np.asarray(ROBOT.home.position)
+PACE = 0.5  # [s] between one client's queries
+SESSIONS = 5  # client sessions (the clients are threads over them: see bench_load)
+BUDGET = {"service": 0.05, "service (streaming)": 0.20, "drives": 0.30, "writer": 0.05}
+
+
+def _proc_stat(pid: int) -> tuple[float, int] | None:
+    """(CPU seconds, resident bytes) of one process."""
+    import os
+
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        rss = int(Path(f"/proc/{pid}/statm").read_text().split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+    tick, page = os.sysconf("SC_CLK_TCK"), os.sysconf("SC_PAGE_SIZE")
+    return (int(fields[11]) + int(fields[12])) / tick, rss * page
+
+
+def _role(pid: int) -> str:
+    """What a process of the stack is, from its command line."""
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return "?"
+    if " serve " in cmd:
+        return "service"
+    if " sim " in cmd:
+        return "drives"
+    if "--nice" in cmd and "-c" in cmd:
+        return "writer"
+    if "resource_tracker" in cmd:
+        return "resource tracker"
+    if "multiprocessing" in cmd:
+        return "planners"
+    return "other"
+
+
+def snapshot(roots: list[int]) -> dict[str, tuple[float, int]]:
+    """CPU seconds and resident bytes per role, summed over the processes of that role."""
+    out: dict[str, tuple[float, int]] = {}
+    for root in roots:
+        for pid in tree(root):
+            st = _proc_stat(pid)
+            if st is None:
+                continue
+            role = _role(pid)
+            cpu, rss = out.get(role, (0.0, 0))
+            out[role] = (cpu + st[0], rss + st[1])
+    return out
+
+
+@dataclass
+class Soak:
+    motions: list[tuple[str, float | None]] = field(default_factory=list)  # event, error
+    latency: dict[str, list[float]] = field(default_factory=lambda: {"status": [], "check": []})
+    failures: list[str] = field(default_factory=list)
+    busy: int = 0
+    effect: dict[str, list[float]] = field(default_factory=lambda: {"stop": [], "retarget": []})
+
+
+class Watch:
+    """The drives' feedback (their counts of brakes and late setpoints, the batches that
+    superseded their buffer) and the events, as a subscriber that joined the stack."""
+
+    def __init__(self, stack: LocalStack) -> None:
+        self.session = zenoh.open(make_config(connect=[stack.endpoint, stack.sim_endpoint]))
+        self.lock = threading.Lock()
+        self.last: dict[str, Any] = {}
+        self.events: list[dict[str, Any]] = []
+        self.supersessions: list[tuple[float, float]] = []  # (first t, arrived) at the drives
+        self._subs = [
+            self.session.declare_subscriber(stack.keys["feedback"], self._on_feedback),
+            self.session.declare_subscriber(stack.keys["events"], self._on_event),
+        ]
+
+    def _on_feedback(self, sample: zenoh.Sample) -> None:
+        msg = decode(sample.payload.to_bytes())
+        with self.lock:
+            sup = msg.get("superseded")
+            if sup is not None and (not self.supersessions or self.supersessions[-1] != tuple(sup)):
+                self.supersessions.append(tuple(sup))
+            self.last = msg
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.events.append(json.loads(sample.payload.to_bytes()))
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+
+def _move(stack: LocalStack, k: int) -> dict[str, Any]:
+    y = 0.08 * (-1) ** k
+    position = (HOME + [0.02 * np.sin(0.3 * k), y, 0.0]).tolist()
+    return stack.client.move(position, rpy=[0.0, 0.0, 0.05 * (-1) ** k])
+
+
+def _clients(
+    stack: LocalStack, n: int, res: Soak, until: float
+) -> tuple[list[threading.Thread], list[zenoh.Session]]:
+    sessions = [zenoh.open(make_config(connect=[stack.endpoint])) for _ in range(SESSIONS)]
+    lock = threading.Lock()
+
+    def client(i: int) -> None:
+        sess = sessions[i % len(sessions)]
+        time.sleep(PACE * i / n)
+        k = 0
+        while time.monotonic() < until:
+            time.sleep(PACE)
+            name = ("status", "check")[(i + k) % 2]
+            body = {"kind": "ptp", "target": {"position": (HOME + [0, 0.01 * (k % 5), 0]).tolist()}}
+            t0 = time.perf_counter()
+            got = list(sess.get(stack.keys[name], payload=json.dumps(body).encode(), timeout=15.0))
+            dt = time.perf_counter() - t0
+            oks = [json.loads(r.ok.payload.to_bytes()) for r in got if r.ok is not None]
+            with lock:
+                if len(oks) != 1:
+                    res.failures.append(f"client {i} {name}: {len(got)} replies")
+                elif not oks[0].get("ok"):
+                    if oks[0]["error"].get("details", {}).get("status") == "busy":
+                        res.busy += 1
+                    else:
+                        res.failures.append(f"client {i} {name}: {oks[0]['error']}")
+                else:
+                    res.latency[name].append(dt)
+            k += 1
+
+    threads = [threading.Thread(target=client, args=(i,), daemon=True) for i in range(n)]
+    for t in threads:
+        t.start()
+    return threads, sessions
+
+
+def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) -> None:
+    """Stops and retargets mid-motion: client query → first superseding sample played."""
+    for k in range(repeats):
+        for what in ("stop", "retarget"):
+            r = _move(stack, k)
+            time.sleep(0.3 + 0.01 * (k % 7))
+            with watch.lock:
+                seen = len(watch.supersessions)
+            t0 = time.monotonic()
+            if what == "stop":
+                stack.client.stop()
+            else:
+                _move(stack, k + 1)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                with watch.lock:
+                    new = watch.supersessions[seen:]
+                if new:
+                    first, arrived = new[0]
+                    res.effect[what].append(max(first, arrived) - t0)
+                    break
+                time.sleep(0.005)
+            else:
+                res.failures.append(f"{what} {k}: the drives saw no superseding batch")
+            stack.client.wait(r["motion_id"], timeout=30)
+            time.sleep(0.1)
+            try:  # the retarget's own motion: let it end before the next round
+                while stack.client.status().get("motion_id") is not None:
+                    time.sleep(0.05)
+            except Exception:
+                pass
+
+
+def _pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(xs, q)) * 1e3 if xs else float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--minutes", type=float, default=1.0, help="of back-and-forth motion")
+    ap.add_argument("--clients", type=int, default=0)
+    ap.add_argument("--idle", type=float, default=15.0, help="[s] of idle hold measured first")
+    ap.add_argument("--effects", type=int, default=10, help="stops and retargets timed")
+    ap.add_argument("--serve-arg", action="append", default=[], help="passed to prrs serve")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_soak_"))
+    rrd = tmp / "soak.rrd"
+    stack = LocalStack(tmp, serve_args=("--rerun-save", str(rrd), *args.serve_arg), record=False)
+    watch = Watch(stack)
+    roots = [stack.procs["serve"].pid, stack.procs["sim"].pid]
+    res = Soak()
+    try:
+        time.sleep(2.0)  # the writer imports rerun: not idle cost
+        a = snapshot(roots), time.monotonic()
+        time.sleep(args.idle)
+        b = snapshot(roots), time.monotonic()
+        idle = {r: (b[0][r][0] - a[0].get(r, (0.0, 0))[0]) / (b[1] - a[1]) for r in b[0]}
+        with watch.lock:
+            late0 = (watch.last.get("late_samples", 0), watch.last.get("late_in_host_stalls", 0))
+        until = time.monotonic() + 60.0 * args.minutes
+        clients, sessions = _clients(stack, args.clients, res, until)
+        c = snapshot(roots), time.monotonic()
+        k = 0
+        while time.monotonic() < until:
+            try:
+                r = _move(stack, k)
+                end = stack.client.wait(r["motion_id"], timeout=60)
+                err = end.get("detail", {}).get("position_error")
+                res.motions.append((end["event"], err))
+            except Exception as exc:  # fault_active after a fault: report, go on
+                res.motions.append((getattr(exc, "code", type(exc).__name__), None))
+                time.sleep(0.5)
+            k += 1
+        d = snapshot(roots), time.monotonic()
+        moving = {r: (d[0][r][0] - c[0].get(r, (0.0, 0))[0]) / (d[1] - c[1]) for r in d[0]}
+        for t in clients:
+            t.join()
+        for sess in sessions:
+            sess.close()
+        time.sleep(0.2)
+        with watch.lock:
+            fb = dict(watch.last)
+        late = fb.get("late_samples", 0) - late0[0]
+        by_host = fb.get("late_in_host_stalls", 0) - late0[1]
+        _effect_latency(stack, watch, res, args.effects)
+    finally:
+        watch.close()
+        stack.close()
+    rrd.unlink(missing_ok=True)
+
+    wall = 60.0 * args.minutes
+    print(f"\nsoak: {args.minutes:g} min of motion, {args.clients} clients, idle {args.idle:g} s")
+    print(f"{'process':<18}{'idle %':>8}{'moving %':>10}{'budget %':>10}"
+          f"{'RSS start MB':>14}{'RSS end MB':>12}{'growth MB':>11}")  # fmt: skip
+    for role in sorted(d[0]):
+        budget = BUDGET.get(role)
+        if role == "service":
+            budget_s = f"{BUDGET['service'] * 100:.0f}/{BUDGET['service (streaming)'] * 100:.0f}"
+        else:
+            budget_s = "-" if budget is None else f"{budget * 100:.0f}"
+        r0, r1 = c[0].get(role, (0.0, 0))[1], d[0][role][1]
+        cpu_idle, cpu_moving = idle.get(role, float("nan")) * 100, moving[role] * 100
+        print(f"{role:<18}{cpu_idle:>8.1f}{cpu_moving:>10.1f}{budget_s:>10}"
+              f"{r0 / 1e6:>14.1f}{r1 / 1e6:>12.1f}{(r1 - r0) / 1e6:>11.1f}")  # fmt: skip
+    print(f"growth per 10 min (service): "
+          f"{(d[0]['service'][1] - c[0]['service'][1]) / 1e6 * 600 / wall:.1f} MB")  # fmt: skip
+    ends = [e for e, _ in res.motions]
+    errs = [e for ev, e in res.motions if ev == "motion_finished" and e is not None]
+    within = sum(1 for e in errs if e <= 1e-4)
+    print(f"motions: {len(ends)}; finished {ends.count('motion_finished')}, within 0.1 mm "
+          f"{within}; others {sorted(set(ends) - {'motion_finished'})}")  # fmt: skip
+    if errs:
+        print(f"final position error: median {statistics.median(errs) * 1e6:.1f} µm, "
+              f"max {max(errs) * 1e6:.1f} µm")  # fmt: skip
+    longest = fb.get("host_stall_longest", 0) * 1e3
+    print(f"drive brakes: {fb.get('brakes', 0)} (target 0); late setpoints at the drives: "
+          f"{late}, of them {by_host} by host stalls, {late - by_host} by the service; host "
+          f"stalls seen {fb.get('host_stalls', 0)}, longest {longest:.0f} ms")  # fmt: skip
+    for name, xs in res.latency.items():
+        print(f"{name} replies: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, p99 {_pct(xs, 99):.1f} ms")
+    print(f"checks refused busy: {res.busy}; failures: {len(res.failures)}")
+    for name, xs in res.effect.items():
+        print(f"{name} request-to-effect: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, "
+              f"p99 {_pct(xs, 99):.1f} ms, max {_pct(xs, 100):.1f} ms")  # fmt: skip
+    for f in res.failures[:5]:
+        print(f"  failure: {f}")
+
+
+if __name__ == "__main__":
+    main()
