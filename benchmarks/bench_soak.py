@@ -65,12 +65,12 @@ def _role(pid: int) -> str:
         cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
         return "?"
+    if " -c " in cmd and "--nice" in cmd:  # before "serve": its program text names it
+        return "writer"
     if " serve " in cmd:
         return "service"
     if " sim " in cmd:
         return "drives"
-    if "--nice" in cmd and "-c" in cmd:
-        return "writer"
     if "resource_tracker" in cmd:
         return "resource tracker"
     if "multiprocessing" in cmd:
@@ -96,8 +96,10 @@ def snapshot(roots: list[int]) -> dict[str, tuple[float, int]]:
 class Soak:
     motions: list[tuple[str, float | None]] = field(default_factory=list)  # event, error
     latency: dict[str, list[float]] = field(default_factory=lambda: {"status": [], "check": []})
-    failures: list[str] = field(default_factory=list)
+    failures: list[str] = field(default_factory=list)  # no reply, or an internal error
+    refused: dict[str, int] = field(default_factory=dict)  # error replies by code
     busy: int = 0
+    rss: list[tuple[float, dict[str, int]]] = field(default_factory=list)  # (s, role → B)
     effect: dict[str, list[float]] = field(default_factory=lambda: {"stop": [], "retarget": []})
 
 
@@ -162,10 +164,14 @@ def _clients(
                 if len(oks) != 1:
                     res.failures.append(f"client {i} {name}: {len(got)} replies")
                 elif not oks[0].get("ok"):
-                    if oks[0]["error"].get("details", {}).get("status") == "busy":
+                    err = oks[0]["error"]
+                    if err.get("details", {}).get("status") == "busy":
                         res.busy += 1
-                    else:
-                        res.failures.append(f"client {i} {name}: {oks[0]['error']}")
+                    elif err["code"] == "internal":
+                        res.failures.append(f"client {i} {name}: {err}")
+                    else:  # a valid answer (e.g. unreachable from where the robot is)
+                        res.refused[err["code"]] = res.refused.get(err["code"], 0) + 1
+                        res.latency[name].append(dt)
                 else:
                     res.latency[name].append(dt)
             k += 1
@@ -200,7 +206,12 @@ def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) ->
                 time.sleep(0.005)
             else:
                 res.failures.append(f"{what} {k}: the drives saw no superseding batch")
-            stack.client.wait(r["motion_id"], timeout=30)
+            try:
+                stack.client.wait(r["motion_id"], timeout=10)
+            except Exception as exc:
+                with watch.lock:
+                    mine = [e["event"] for e in watch.events if e["motion_id"] == r["motion_id"]]
+                res.failures.append(f"{what} {k}: {exc}; its events: {mine}")
             time.sleep(0.1)
             try:  # the retarget's own motion: let it end before the next round
                 while stack.client.status().get("motion_id") is not None:
@@ -238,8 +249,12 @@ def main() -> None:
         until = time.monotonic() + 60.0 * args.minutes
         clients, sessions = _clients(stack, args.clients, res, until)
         c = snapshot(roots), time.monotonic()
-        k = 0
+        k, next_rss = 0, 0.0
         while time.monotonic() < until:
+            if time.monotonic() >= next_rss:  # resident memory over the run, by role
+                snap = snapshot(roots)
+                res.rss.append((time.monotonic() - c[1], {r: v[1] for r, v in snap.items()}))
+                next_rss = time.monotonic() + 30.0
             try:
                 r = _move(stack, k)
                 end = stack.client.wait(r["motion_id"], timeout=60)
@@ -280,8 +295,14 @@ def main() -> None:
         cpu_idle, cpu_moving = idle.get(role, float("nan")) * 100, moving[role] * 100
         print(f"{role:<18}{cpu_idle:>8.1f}{cpu_moving:>10.1f}{budget_s:>10}"
               f"{r0 / 1e6:>14.1f}{r1 / 1e6:>12.1f}{(r1 - r0) / 1e6:>11.1f}")  # fmt: skip
-    print(f"growth per 10 min (service): "
-          f"{(d[0]['service'][1] - c[0]['service'][1]) / 1e6 * 600 / wall:.1f} MB")  # fmt: skip
+    half = [(t, m) for t, m in res.rss if t >= wall / 2]
+    if len(half) >= 2:  # the second half's slope: start-up growth (caches, arenas) excluded
+        (t0, m0), (t1, m1) = half[0], half[-1]
+        slope = {r: (m1.get(r, 0) - m0.get(r, 0)) / (t1 - t0) * 600 / 1e6 for r in m1}
+        print("RSS growth per 10 min over the second half: "
+              + ", ".join(f"{r} {v:+.1f} MB" for r, v in sorted(slope.items())))
+    print("RSS over the run (s: service MB): "
+          + ", ".join(f"{t:.0f}: {m.get('service', 0) / 1e6:.0f}" for t, m in res.rss))
     ends = [e for e, _ in res.motions]
     errs = [e for ev, e in res.motions if ev == "motion_finished" and e is not None]
     within = sum(1 for e in errs if e <= 1e-4)
@@ -296,7 +317,8 @@ def main() -> None:
           f"stalls seen {fb.get('host_stalls', 0)}, longest {longest:.0f} ms")  # fmt: skip
     for name, xs in res.latency.items():
         print(f"{name} replies: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, p99 {_pct(xs, 99):.1f} ms")
-    print(f"checks refused busy: {res.busy}; failures: {len(res.failures)}")
+    print(f"checks refused busy: {res.busy}; other error replies (valid answers): "
+          f"{res.refused}; failures (no reply, internal): {len(res.failures)}")
     for name, xs in res.effect.items():
         print(f"{name} request-to-effect: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, "
               f"p99 {_pct(xs, 99):.1f} ms, max {_pct(xs, 100):.1f} ms")  # fmt: skip

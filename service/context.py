@@ -30,7 +30,9 @@ class ServiceConfig:
     # a retarget still takes effect at once (a batch supersedes from its first timestamp).
     lookahead: float = 0.300
     refill: float = 0.100
-    react: float = 0.004  # wall clock: a stop, or a motion from rest, starts this soon
+    react: float = 0.010  # wall clock: a stop, or a motion from rest, starts this soon
+    # after it is planned (4 ms: with 50 clients' queries, 210 setpoints of 171 motions
+    # reached the drives after their time)
     sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
     tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
     state_period: float = 0.020  # ~50 Hz state messages

@@ -131,7 +131,9 @@ class SimulatedDrives:
                 pose = self.plant.pose()
                 self.plant.reset((pose[0], pose[1]), t0=self.plant.now)
                 log.info("drives re-enabled at t = %.3f", self.plant.now)
-            if len(batch.t) and batch.t[0] < self.plant.covered_until:
+            # Replacing buffered setpoints, not continuing after them (half a period of
+            # slack: a continuation starts exactly one period after the buffer's end).
+            if len(batch.t) and batch.t[0] < self.plant.covered_until - 0.5 * self.cfg.period:
                 self.superseded = (float(batch.t[0]), arrived)
             try:
                 self.plant.command(batch)
