@@ -21,6 +21,7 @@ import threading
 import time
 import uuid
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -46,6 +47,7 @@ from service.supervisor import Supervisor
 from service.timeline import Segment, Timeline
 
 Planned = tuple[str, float, Trajectory, list[Segment]]  # motion id, start, plan, replaced
+Announce = Callable[[str, float, Trajectory, list[Segment]], None]  # the same, told
 
 
 class Commands:
@@ -124,16 +126,25 @@ class Commands:
     def motion(self, body: bytes) -> dict[str, Any]:
         ctx = self.ctx
         req = self._parse(body)  # invalid_request, fault or not
+        request = req.to_dict(poses=False)  # a trajectory's poses stay out of the events
+
+        def announce(
+            motion_id: str, t_start: float, traj: Trajectory, replaced: list[Segment]
+        ) -> None:
+            # Under the lock of the splice: the streaming thread cannot tell of this motion's
+            # end (a short one ends within a frame) before its start is told (measured: a
+            # motion_finished that came before its motion_started).
+            self.supervisor.replaced(replaced, motion_id, t_start)
+            summary = traj.summary()
+            ctx.emit("motion_started", motion_id, request=request, starts_at=t_start, **summary)
+            ctx.observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
+
         with self._command_lock:
             tl = self._require_ready()
             plan_here = self._plan_on_sim_clock if ctx.sim else self._plan_on_wall_clock
-            motion_id, t_start, traj, replaced = plan_here(req, tl)
+            motion_id, t_start, traj, _ = plan_here(req, tl, announce)
         self.stream.send(ctx.now())  # the new samples go out now, not at the next tick
-        self.supervisor.replaced(replaced, motion_id, t_start)
         summary = traj.summary()
-        request = req.to_dict(poses=False)  # a trajectory's poses stay out of the events
-        ctx.emit("motion_started", motion_id, request=request, starts_at=t_start, **summary)
-        ctx.observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
         out = {"ok": True, "motion_id": motion_id, "starts_at": t_start, **summary}
         if req.tag is not None:
             out["tag"] = req.tag
@@ -145,7 +156,7 @@ class Commands:
                 "a stop arrived while this motion was being planned; not started"
             )
 
-    def _plan_on_sim_clock(self, req: MotionRequest, tl: Timeline) -> Planned:
+    def _plan_on_sim_clock(self, req: MotionRequest, tl: Timeline, announce: Announce) -> Planned:
         """Plan with the stream held: the drives stop where the setpoints sent so far end,
         so the motion can start right after them, however long the plan takes."""
         ctx, stream = self.ctx, self.stream
@@ -162,6 +173,7 @@ class Commands:
                 self._require_ready()
                 motion_id = uuid.uuid4().hex[:12]
                 replaced = stream.splice([Segment(traj, t_start, motion_id)])
+                announce(motion_id, t_start, traj, replaced)
         finally:
             with ctx.lock:
                 stream.held -= 1
@@ -170,7 +182,7 @@ class Commands:
                 stream.send(ctx.now())
         return motion_id, t_start, traj, replaced
 
-    def _plan_on_wall_clock(self, req: MotionRequest, tl: Timeline) -> Planned:
+    def _plan_on_wall_clock(self, req: MotionRequest, tl: Timeline, announce: Announce) -> Planned:
         ctx, cfg = self.ctx, self.ctx.cfg
         epoch = self.stream.epoch
         for attempt in range(4):  # a late plan is retried, each time further ahead
@@ -202,6 +214,7 @@ class Commands:
                 if ctx.now() < t_start - cfg.dt:
                     motion_id = uuid.uuid4().hex[:12]
                     replaced = self.stream.splice([Segment(traj, t_start, motion_id)])
+                    announce(motion_id, t_start, traj, replaced)
                     return motion_id, t_start, traj, replaced
         raise PlanningFailedError("planning missed its deadline four times")
 
