@@ -55,9 +55,9 @@ Entity tree::
     sliders/q_cmd, qd_cmd      commanded position [m] and speed [m/s]: every sample sent
     forces/tau_ff              commanded feedforward force [N]: every sample sent
     sliders/q, sliders/qd      measured (the drives' 1 kHz feedback)
-    errors/following           following error q − q_cmd [m] (state, ~50 Hz)
+    errors/following           following error q − q_cmd [m] (state, 50 Hz; 10 Hz at rest)
     platform/pose_cmd          x, y, z [m], roll, pitch, yaw [rad] planned, 1 ms
-    platform/pose_est          the same estimated from feedback (state, ~50 Hz)
+    platform/pose_est          the same estimated from feedback (state, 50 Hz; 10 Hz at rest)
     platform/condition         Jacobian condition number of the estimated pose (3-D rate)
     timing/lead                t_sample − t_send of a batch's first and last sample [s]
     timing/period              time between two setpoint batches sent [s]

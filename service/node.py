@@ -6,17 +6,17 @@ This file wires the rooms together: :mod:`service.stream` (the timeline and the 
 :mod:`service.handlers` (the answers to requests), sharing :mod:`service.context`.
 
 Threads: zenoh's callback threads only enqueue queries and feedback, and never take the
-service's lock: a zenoh thread that waits (for a plan, or for the lock while the streaming
-thread publishes setpoints) holds up the network I/O of the setpoints too (measured: a
-put blocked 31 ms while the first feedback's callback waited for the lock); one thread
-per queryable answers its queries in order; plans are
-made in two child processes (:mod:`service.planning`: one for motions, one for checks),
-so the interpreter lock stays free for the streaming thread, which publishes setpoints
-with a short lookahead, the state at ~50 Hz, and runs the supervision (feedback timeout,
-following error, the last-line guard). The timeline and the mode are shared under one
-lock; requests that change the motion are serialized. Events are numbered, kept and
-published by a thread of their own (:mod:`service.events`); how a motion ended is told
-from the feedback (:mod:`service.outcomes`).
+service's lock: a zenoh thread that waits (for a plan, or for the lock while the
+streaming thread publishes setpoints) holds up the network I/O of the setpoints too
+(measured: a put blocked 31 ms while the first feedback's callback waited for the lock);
+one thread per queryable answers its queries in order; plans are made in two child
+processes (:mod:`service.planning`: one for motions, one for checks), so the interpreter
+lock stays free for the streaming thread, which keeps the drives' setpoint buffer
+filled, publishes the state at ~50 Hz (10 Hz at rest), and runs the supervision (feedback
+timeout, following error, the last-line guard). The timeline and the mode are shared
+under one lock; requests that change the motion are serialized. Events are numbered,
+kept and published by a thread of their own (:mod:`service.events`); how a motion ended
+is told from the feedback (:mod:`service.outcomes`).
 
 Two clocks (``ServiceConfig.clock``):
 
@@ -218,7 +218,7 @@ class MotionService:
         its own as well: on this 2-core VM a wake-up costs more than the work it does."""
         realtime_thread()
         ctx, stream, sup, inbox = self.ctx, self.stream, self.supervisor, self._feedback_inbox
-        next_state = ctx.now()
+        last_state = -math.inf
         while not self._stop_event.is_set():
             try:
                 payloads = [inbox.get(timeout=self.cfg.tick)]
@@ -241,9 +241,14 @@ class MotionService:
                     stream.send(now)
                     sup.supervise(now)
                     sup.finish(now)
-                if now >= next_state:
+                # At rest nothing changes: the state goes out at 10 Hz, not 50 (a fifth of
+                # what the stream thread spent at idle went into it).
+                tl = stream.timeline
+                resting = sup.fault is None and (tl is None or tl.segment_at(now) is None)
+                period = self.cfg.state_period * (5 if resting else 1)
+                if now >= last_state + period - 1e-3:
                     self._publish_state(now)
-                    next_state = max(next_state + self.cfg.state_period, now)
+                    last_state = now
             except Exception:
                 log.exception("streaming step failed")
 

@@ -12,7 +12,8 @@ Queryables (exactly one reply per query):
   ``{ns}/config``  the settings (``{}``) or set them (``{"soft_limits": null | BOX}``)
   ``{ns}/config/read``  the settings only (a key of its own: observers may read it)
   ``{ns}/travel``  how far along a 6-D direction: ``{"direction": [6], "from": POSE?}``
-Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (~50 Hz), ``{ns}/events``.
+Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (50 Hz; 10 Hz at rest),
+``{ns}/events``.
 Subscription: ``{ns}/feedback`` from the drives.
 
 On the simulated clock (``--clock sim``) the drives own time, and two more keys exist:
