@@ -299,10 +299,14 @@ def main() -> None:
     if len(half) >= 2:  # the second half's slope: start-up growth (caches, arenas) excluded
         (t0, m0), (t1, m1) = half[0], half[-1]
         slope = {r: (m1.get(r, 0) - m0.get(r, 0)) / (t1 - t0) * 600 / 1e6 for r in m1}
-        print("RSS growth per 10 min over the second half: "
-              + ", ".join(f"{r} {v:+.1f} MB" for r, v in sorted(slope.items())))
-    print("RSS over the run (s: service MB): "
-          + ", ".join(f"{t:.0f}: {m.get('service', 0) / 1e6:.0f}" for t, m in res.rss))
+        print(
+            "RSS growth per 10 min over the second half: "
+            + ", ".join(f"{r} {v:+.1f} MB" for r, v in sorted(slope.items()))
+        )
+    print(
+        "RSS over the run (s: service MB): "
+        + ", ".join(f"{t:.0f}: {m.get('service', 0) / 1e6:.0f}" for t, m in res.rss)
+    )
     ends = [e for e, _ in res.motions]
     errs = [e for ev, e in res.motions if ev == "motion_finished" and e is not None]
     within = sum(1 for e in errs if e <= 1e-4)
@@ -317,8 +321,10 @@ def main() -> None:
           f"stalls seen {fb.get('host_stalls', 0)}, longest {longest:.0f} ms")  # fmt: skip
     for name, xs in res.latency.items():
         print(f"{name} replies: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, p99 {_pct(xs, 99):.1f} ms")
-    print(f"checks refused busy: {res.busy}; other error replies (valid answers): "
-          f"{res.refused}; failures (no reply, internal): {len(res.failures)}")
+    print(
+        f"checks refused busy: {res.busy}; other error replies (valid answers): "
+        f"{res.refused}; failures (no reply, internal): {len(res.failures)}"
+    )
     for name, xs in res.effect.items():
         print(f"{name} request-to-effect: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, "
               f"p99 {_pct(xs, 99):.1f} ms, max {_pct(xs, 100):.1f} ms")  # fmt: skip
