@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from itertools import chain
 
 import numpy as np
 import zenoh
@@ -26,7 +25,7 @@ from service.context import NodeContext
 from service.guard import Guard
 from service.protocol import encode_stream
 from service.sent import SentHistory
-from service.timeline import Segment, Timeline
+from service.timeline import Samples, Segment, Timeline
 
 log = logging.getLogger("prrs.service")
 
@@ -43,7 +42,6 @@ class Stream:
         self.held = 0  # sim clock: requests being planned; nothing more is sent
         self.epoch = 0  # counts stops: a motion planned across a stop is not started
         self._seq = 0
-        self._chunk = 1 << 30 if ctx.sim else max(1, round(ctx.cfg.refill / ctx.cfg.dt))
         #: Sent as ``"brake": true`` on every batch: the drives stand on their brakes
         #: (set when a fault stop has ended, cleared by reset).
         self.brake = False
@@ -87,26 +85,35 @@ class Stream:
                 return  # planning (time waits), or enough sent: refill in batches
             if not self.sent:  # nothing sent since a hold began: start on time
                 self.sent_until = max(self.sent_until, tl.grid(now))
-            # Wall clock: small messages, so the first of a refill after a splice (a stop)
-            # is on its way at once, not after the whole lookahead is encoded.
-            pieces = (r.chunks(self._chunk) for r in tl.samples(self.sent_until, now + ahead))
-            for run in chain.from_iterable(pieces):
+            # Every message of a refill is checked and encoded before the first goes out,
+            # and then they go out back to back: a batch that supersedes the drives'
+            # buffer cuts it to what that batch covers, so the rest of the lookahead must
+            # follow at once (measured under slow-host: a splice's first 100 ms went out,
+            # the rest came 130 ms later, and the drives braked on the underrun).
+            out: list[tuple[bytes, dict[str, object], Samples]] = []
+            refused = None
+            for run in tl.samples(self.sent_until, now + ahead):
                 problem = self.guard.check(run)
                 if problem is not None:
                     stopping = tl.segment_at(float(run.t[0]))
                     if stopping is not None and stopping.motion_id is None:
                         self.guard.accept_anyway(run)  # a stop goes out regardless
                     else:
-                        self.refused("guard", f"setpoint refused: {problem}")
-                        return
+                        refused = f"setpoint refused: {problem}"
+                        break
                 msg = {"seq": self._seq, "samples": run.to_messages(), "motion_id": run.motion_id}
                 if self.brake:
                     msg["brake"] = True
-                self._pub.put(encode_stream(msg))
+                out.append((encode_stream(msg), msg, run))
                 self._seq += 1
+            for payload, _, _ in out:
+                self._pub.put(payload)
+            for _, msg, run in out:
                 self.sent_until = float(run.t[-1])
                 self.sent.extend(run)
                 ctx.observe("cmd", msg)
+            if refused is not None:
+                self.refused("guard", refused)
 
     def splice(self, segments: list[Segment]) -> list[Segment]:
         """Splice under the lock; returns the segments replaced. Rewinds the stream when the

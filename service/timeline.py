@@ -55,16 +55,6 @@ class Samples:
     tau_ff: Array
     motion_id: str | None
 
-    def chunks(self, n: int) -> list[Samples]:
-        """This run in pieces of at most ``n`` samples."""
-        if len(self.t) <= n:
-            return [self]
-        return [self.part(slice(i, i + n)) for i in range(0, len(self.t), n)]
-
-    def part(self, sl: slice) -> Samples:
-        return Samples(self.t[sl], self.q[sl], self.qd[sl], self.qdd[sl], self.tau_ff[sl],
-                       self.motion_id)  # fmt: skip
-
     def to_messages(self) -> list[dict[str, object]]:
         t, q, qd, qdd, tau = (a.tolist() for a in (self.t, self.q, self.qd, self.qdd, self.tau_ff))
         return [

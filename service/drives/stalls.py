@@ -14,8 +14,9 @@ due at t that arrived at r > t is *late by host stalls* when its lateness r − 
 the time the host stood still between t − window − recovery and r, plus a grace for each
 stall in that time. The window is 20 ms: with the wall clock's 300 ms buffer only a
 batch that supersedes it (a stop, a new motion) can be late at all, and it is sent 10 ms
-or more before its first sample is due (``ServiceConfig.react``); after a thaw every process catches up at once (the drives
-replay the frozen time, the service sends what it owes), which took up to ~30 ms
+or more before its first sample is due (``ServiceConfig.react``); after a thaw every
+process catches up at once (the drives replay the frozen time, the service sends what it
+owes), which took up to ~30 ms
 (measured: setpoints 1-5 ms late when a 100 ms freeze had ended 20-30 ms before they were
 due), hence the recovery. Any other late setpoint is the stream's fault: the load test
 demands none.
