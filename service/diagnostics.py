@@ -108,6 +108,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from control.robot import Robot
+from service.protocol import feedback_frame
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -426,7 +427,7 @@ class Recorder:
         if not fb:
             return
         # A message holds one sample, or a frame of them (the wall-clock drives).
-        frames = [m.get("frame") or {k: [m[k]] for k in ("t", "q", "qd")} for m in fb]
+        frames = [feedback_frame(m) for m in fb]
         self._list("fb.t").extend(chain.from_iterable(f["t"] for f in frames))
         for k in ("q", "qd"):
             self._list(f"fb.{k}").extend(

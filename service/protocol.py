@@ -131,6 +131,14 @@ def encode_nan(msg: Any) -> bytes:
     return json.dumps(msg, separators=(",", ":"), default=_plain).encode()
 
 
+def feedback_frame(msg: dict[str, Any]) -> dict[str, Any]:
+    """The samples of a ``{ns}/feedback`` message as columns ``{"t", "q", "qd"}``, oldest
+    first: the drives' ``frame`` when they batch (the wall clock), else the one sample
+    ``t``, ``q``, ``qd``. KeyError when neither is there."""
+    frame: dict[str, Any] | None = msg.get("frame")
+    return frame or {k: [msg[k]] for k in ("t", "q", "qd")}
+
+
 def decode(payload: bytes) -> Any:
     """JSON from the network: by orjson (~9× faster), or by Python's json for what orjson
     refuses (NaN and Infinity tokens, integers beyond 64 bits)."""

@@ -19,7 +19,7 @@ from control.errors import PlanningFailedError, PrrsError
 from control.kinematics import forward_kinematics
 from service.context import NodeContext
 from service.outcomes import GoalMonitor
-from service.protocol import decode, pose_dict
+from service.protocol import decode, feedback_frame, pose_dict
 from service.stream import Stream
 from service.timeline import Segment
 
@@ -55,7 +55,7 @@ class Supervisor:
         ``q``, ``qd``."""
         try:
             msg = decode(payload)
-            cols = msg.get("frame") or {k: [msg[k]] for k in ("t", "q", "qd")}
+            cols = feedback_frame(msg)
             t = np.asarray(cols["t"], dtype=float).reshape(-1)
             q = np.asarray(cols["q"], dtype=float).reshape(len(t), 6)
             qd = np.asarray(cols["qd"], dtype=float).reshape(len(t), 6)
