@@ -183,10 +183,17 @@ def _clients(
 
 
 def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) -> None:
-    """Stops and retargets mid-motion: client query → first superseding sample played."""
+    """Stops and retargets mid-motion: client query → first superseding sample played.
+
+    Every round starts a move to the other side (its target alternates ±80 mm in y), so
+    the stop or the retarget 0.3 s later meets a moving robot; a round whose move had
+    already ended (it was not replaced) is a failure, not a figure."""
+    stack.client.wait(_move(stack, 0)["motion_id"], timeout=10)  # to one side first
+    j = 1
     for k in range(repeats):
         for what in ("stop", "retarget"):
-            r = _move(stack, k)
+            r = _move(stack, j)
+            j += 1
             time.sleep(0.3 + 0.01 * (k % 7))
             with watch.lock:
                 seen = len(watch.supersessions)
@@ -194,24 +201,31 @@ def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) ->
             if what == "stop":
                 stack.client.stop()
             else:
-                _move(stack, k + 1)
+                _move(stack, j)
+                j += 1
             deadline = time.monotonic() + 2.0
             while time.monotonic() < deadline:
                 with watch.lock:
                     new = watch.supersessions[seen:]
                 if new:
                     first, arrived = new[0]
-                    res.effect[what].append(max(first, arrived) - t0)
+                    effect = max(first, arrived) - t0
                     break
                 time.sleep(0.005)
             else:
+                effect = None
                 res.failures.append(f"{what} {k}: the drives saw no superseding batch")
             try:
-                stack.client.wait(r["motion_id"], timeout=10)
+                ended = stack.client.wait(r["motion_id"], timeout=10)
             except Exception as exc:
                 with watch.lock:
                     mine = [e["event"] for e in watch.events if e["motion_id"] == r["motion_id"]]
                 res.failures.append(f"{what} {k}: {exc}; its events: {mine}")
+            else:
+                if ended["event"] != "motion_replaced":
+                    res.failures.append(f"{what} {k}: the move was not moving ({ended['event']})")
+                elif effect is not None:
+                    res.effect[what].append(effect)
             time.sleep(0.1)
             try:  # the retarget's own motion: let it end before the next round
                 while stack.client.status().get("motion_id") is not None:

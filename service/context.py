@@ -30,13 +30,17 @@ class ServiceConfig:
     # a retarget still takes effect at once (a batch supersedes from its first timestamp).
     lookahead: float = 0.300
     refill: float = 0.100
-    react: float = 0.010  # wall clock: a stop, or a motion from rest, starts this soon
-    # after it is planned (4 ms: with 50 clients' queries, 210 setpoints of 171 motions
-    # reached the drives after their time)
+    react: float = 0.010  # wall clock: a stop starts this soon after it is planned, a
+    # motion from rest this much later than the longest recent freeze (service.freezes)
+    # (4 ms: with 50 clients' queries, 210 setpoints of 171 motions reached the drives
+    # after their time)
     sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
     tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
     state_period: float = 0.020  # ~50 Hz state messages
     splice_margin: float = 0.030  # a replacement starts this far after the request
+    # Wall clock: a retarget starts this far after the request, or twice its usual plan
+    # time if that is longer (a retarget's ptp plan takes ~5 ms here): within a tick.
+    retarget_margin: float = 0.015
     feedback_timeout: float = 0.250  # feedback older than this while enabled: fault (a shared
     # 2-core machine stalls Python processes for 100 ms now and then; a real drive bus
     # would allow far less)

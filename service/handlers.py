@@ -187,7 +187,7 @@ class Commands:
         epoch = self.stream.epoch
         for attempt in range(4):  # a late plan is retried, each time further ahead
             typical = float(np.percentile(self._plan_times, 75)) if self._plan_times else 0.0
-            margin = max(cfg.splice_margin, 2.0 * typical)
+            margin = max(cfg.retarget_margin, 2.0 * typical)
             t_start = tl.grid(ctx.now() + margin * (1 + attempt))
             began = time.perf_counter()
             with ctx.lock:  # holding still, with nothing else planned after?
@@ -207,8 +207,11 @@ class Commands:
                     # as soon as possible after planning, however long that took (the
                     # first samples go out at once, well before they are due).
                     # Not before the timeline comes to rest (a motion may still run
-                    # now that ends before idle_from).
-                    soonest = ctx.now() + cfg.react
+                    # now that ends before idle_from). Later than the longest recent
+                    # freeze: its first batch must reach the drives before it is due
+                    # (see service.freezes).
+                    lead = min(cfg.react + self.stream.freezes.longest(), cfg.lookahead)
+                    soonest = ctx.now() + lead
                     rest_from = max((g.end + cfg.dt for g in tl.segments), default=soonest)
                     t_start = tl.grid(max(soonest, rest_from))
                 if ctx.now() < t_start - cfg.dt:

@@ -231,6 +231,7 @@ class MotionService:
                     break
             if None in payloads:
                 return
+            stream.freezes.woke(time.monotonic())
             try:
                 for payload in filter(None, payloads):
                     parsed = sup.parse(payload)

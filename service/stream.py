@@ -22,6 +22,7 @@ from control.kinematics import forward_kinematics
 from planner.ptp import plan_stop
 from planner.trajectory import PlatformState
 from service.context import NodeContext
+from service.freezes import RecentFreezes
 from service.guard import Guard
 from service.protocol import encode_stream
 from service.sent import SentHistory
@@ -41,6 +42,8 @@ class Stream:
         self.sent_until = 0.0
         self.held = 0  # sim clock: requests being planned; nothing more is sent
         self.epoch = 0  # counts stops: a motion planned across a stop is not started
+        #: Wall clock: a motion from rest starts later than the longest recent freeze.
+        self.freezes = RecentFreezes(usual=1.5 * ctx.cfg.tick)
         self._seq = 0
         #: Sent as ``"brake": true`` on every batch: the drives stand on their brakes
         #: (set when a fault stop has ended, cleared by reset).

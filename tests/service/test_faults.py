@@ -7,6 +7,7 @@ clock."""
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -171,8 +172,17 @@ def test_a_jump_in_feedback_trips_following_error(tmp_path: Path) -> None:
     slider 3 and stops."""
     s = Stack(tmp_path)
     try:
-        with s._lock:
-            fb = dict(s.feedback[-1])
+        # A sample the service has a setpoint for: the first feedback (t = 0, before any
+        # setpoint) is not checked against anything, and under load it can still be the
+        # newest one seen here when the stack is ready (a flaky "no fault event").
+        deadline = time.monotonic() + 10
+        while True:
+            with s._lock:
+                fb = dict(s.feedback[-1])
+                first_cmd = s.cmd[0]["samples"][0]["t"] if s.cmd else math.inf
+            if fb["t"] >= first_cmd or time.monotonic() > deadline:
+                break
+            time.sleep(0.01)
         q = list(fb["q"])
         q[2] += 0.010
         pub = s.session.declare_publisher(s.keys["feedback"])

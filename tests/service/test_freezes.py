@@ -1,0 +1,22 @@
+"""RecentFreezes: the longest gap between wake-ups over the window, usual gaps ignored."""
+
+from service.freezes import RecentFreezes
+
+
+def test_the_longest_recent_gap_is_reported_and_forgotten_after_the_window() -> None:
+    f = RecentFreezes(usual=0.03, window=10.0)
+    assert f.longest() == 0.0  # nothing seen yet
+    t = 100.0
+    for _ in range(50):  # 20 ms frames: usual, not kept
+        t += 0.02
+        f.woke(t)
+    assert f.longest() == 0.0
+    t += 0.12  # a 120 ms freeze
+    f.woke(t)
+    t += 0.05
+    f.woke(t)
+    assert abs(f.longest() - 0.12) < 1e-9
+    for _ in range(600):  # 12 s of usual frames: the freeze falls out of the window
+        t += 0.02
+        f.woke(t)
+    assert f.longest() == 0.0
