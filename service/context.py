@@ -36,6 +36,7 @@ class ServiceConfig:
     # after their time)
     sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
     tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
+    rest_tick: float = 0.050  # wall clock, holding still with nothing planned: this often
     state_period: float = 0.020  # ~50 Hz state messages
     splice_margin: float = 0.030  # a replacement starts this far after the request
     # Wall clock: a retarget starts this far after the request, or twice its usual plan

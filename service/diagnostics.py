@@ -169,7 +169,7 @@ class RecorderConfig:
     """How often the recorder converts and writes, and how much it may hold."""
 
     batch_period: float = 1.0  # [s] between batches to the writer (what a live viewer lags)
-    drain_period: float = 0.05  # [s] between moves of the queued messages into lists:
+    drain_period: float = 0.1  # [s] between moves of the queued messages into lists:
     # messages held for a whole batch survived into the collector's older generations and
     # made its collections 4x as frequent, up to 50 ms each (holding the GIL)
     rate_3d: float = 30.0  # [Hz] of the 3-D scene and the condition number

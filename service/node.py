@@ -215,10 +215,12 @@ class MotionService:
         """The stream on the wall clock: it wakes for each frame of feedback (or after
         ``cfg.tick`` without one), takes what came, keeps the drives' buffer a lookahead
         ahead, supervises and publishes the state. One wake-up per frame, not a timer of
-        its own as well: on this 2-core VM a wake-up costs more than the work it does."""
+        its own as well: on this 2-core VM a wake-up costs more than the work it does.
+        Holding still with nothing planned, once per ``cfg.rest_tick``."""
         realtime_thread()
         ctx, stream, sup, inbox = self.ctx, self.stream, self.supervisor, self._feedback_inbox
         last_state = -math.inf
+        tick, idle = self.cfg.tick, False
         while not self._stop_event.is_set():
             try:
                 payloads = [inbox.get(timeout=self.cfg.tick)]
@@ -231,12 +233,10 @@ class MotionService:
                     break
             if None in payloads:
                 return
-            stream.freezes.woke(time.monotonic())
+            woke = time.monotonic()
+            stream.freezes.woke(woke, usual=(self.cfg.rest_tick if idle else 0.0) + 1.5 * tick)
             try:
-                for payload in filter(None, payloads):
-                    parsed = sup.parse(payload)
-                    if parsed is not None:
-                        sup.take(*parsed)
+                sup.take_all([p for p in map(sup.parse, filter(None, payloads)) if p is not None])
                 now = ctx.now()
                 if stream.timeline is not None:
                     stream.send(now)
@@ -250,8 +250,17 @@ class MotionService:
                 if now >= last_state + period - 1e-3:
                     self._publish_state(now)
                     last_state = now
+                idle = resting and not sup.goals.settling and (tl is None or not tl.segments)
             except Exception:
                 log.exception("streaming step failed")
+                idle = False
+            if idle:
+                # Holding still with nothing planned: take the feedback frames two or three
+                # at a time (every one is still checked). A wake-up costs more than the
+                # work it does here: at one per frame the thread used 3.8 % of a core at
+                # idle. A request does not wait for this: its handler sends the new
+                # setpoints itself, and a motion from rest starts later than this.
+                self._stop_event.wait(max(0.0, woke + self.cfg.rest_tick - time.monotonic()))
 
     def _stream_sim(self) -> None:
         """The stream on the sim clock: one feedback at a time, in order (see the module)."""

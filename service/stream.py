@@ -43,7 +43,7 @@ class Stream:
         self.held = 0  # sim clock: requests being planned; nothing more is sent
         self.epoch = 0  # counts stops: a motion planned across a stop is not started
         #: Wall clock: a motion from rest starts later than the longest recent freeze.
-        self.freezes = RecentFreezes(usual=1.5 * ctx.cfg.tick)
+        self.freezes = RecentFreezes()
         self._seq = 0
         #: Sent as ``"brake": true`` on every batch: the drives stand on their brakes
         #: (set when a fault stop has ended, cleared by reset).
@@ -84,16 +84,22 @@ class Stream:
             assert tl is not None
             ahead = cfg.sim_lookahead if ctx.sim else cfg.lookahead
             refill = ahead / 2 if ctx.sim else cfg.refill
+            if not ctx.sim and not tl.segments:
+                # Holding still with nothing planned: the buffer never holds less than the
+                # lookahead, refilled in messages twice as long (half the refills: each
+                # costs ~0.5 ms here, a tenth of the service's CPU at idle).
+                ahead, refill = ahead + refill, 2 * refill
             if (ctx.sim and self.held) or self.sent_until > now + ahead - refill:
                 return  # planning (time waits), or enough sent: refill in batches
             if not self.sent:  # nothing sent since a hold began: start on time
                 self.sent_until = max(self.sent_until, tl.grid(now))
-            # Every message of a refill is checked and encoded before the first goes out,
-            # and then they go out back to back: a batch that supersedes the drives'
-            # buffer cuts it to what that batch covers, so the rest of the lookahead must
-            # follow at once (measured under slow-host: a splice's first 100 ms went out,
-            # the rest came 130 ms later, and the drives braked on the underrun).
-            out: list[tuple[bytes, dict[str, object], Samples]] = []
+            # A refill is one message, however many runs of the timeline it spans: a batch
+            # supersedes the drives' buffer from its first timestamp on and cuts it to what
+            # it covers, so what follows must not come in a message of its own (measured:
+            # a 1-sample stop from rest went out alone, the hold after it reached the
+            # drives 27 ms later on a busy host, and their watchdog braked). Its
+            # ``motion_id`` is its first sample's motion (null for holds and stops).
+            runs: list[Samples] = []
             refused = None
             for run in tl.samples(self.sent_until, now + ahead):
                 problem = self.guard.check(run)
@@ -104,16 +110,17 @@ class Stream:
                     else:
                         refused = f"setpoint refused: {problem}"
                         break
-                msg = {"seq": self._seq, "samples": run.to_messages(), "motion_id": run.motion_id}
+                runs.append(run)
+            if runs:
+                samples = [m for run in runs for m in run.to_messages()]
+                msg = {"seq": self._seq, "samples": samples, "motion_id": runs[0].motion_id}
                 if self.brake:
                     msg["brake"] = True
-                out.append((encode_stream(msg), msg, run))
                 self._seq += 1
-            for payload, _, _ in out:
-                self._pub.put(payload)
-            for _, msg, run in out:
-                self.sent_until = float(run.t[-1])
-                self.sent.extend(run)
+                self._pub.put(encode_stream(msg))
+                for run in runs:
+                    self.sent.extend(run)
+                self.sent_until = float(runs[-1].t[-1])
                 ctx.observe("cmd", msg)
             if refused is not None:
                 self.refused("guard", refused)

@@ -69,9 +69,17 @@ class Supervisor:
             return None
         return msg, t, q, qd
 
-    def take(self, msg: dict[str, Any], t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
-        """One feedback message (see :meth:`parse`): every sample's following error, the
-        latest sample as the robot's state."""
+    def take(
+        self,
+        msg: dict[str, Any],
+        t: np.ndarray,
+        q: np.ndarray,
+        qd: np.ndarray,
+        observed: list[dict[str, Any]] | None = None,
+    ) -> None:
+        """One feedback message (see :meth:`parse`), or the samples of several
+        (``observed``: their messages, for the observers): every sample's following error,
+        the latest sample as the robot's state."""
         braked = bool(msg.get("braked", False))
         with self.ctx.lock:
             self.feedback = (float(t[-1]), q[-1], qd[-1], self.ctx.now())
@@ -88,7 +96,26 @@ class Supervisor:
             elif not braked:
                 self._check_following(t, q)
             self.drives_braked = braked
-        self.ctx.observe("feedback", msg)
+        for m in observed or [msg]:
+            self.ctx.observe("feedback", m)
+
+    def take_all(self, frames: list[Feedback]) -> None:
+        """The feedback messages that came since the last wake-up, oldest first: as
+        :meth:`take`, with one following-error lookup for a run of them (two or three at
+        rest, where the stream waits): each lookup costs ~50 µs however many samples."""
+        i = 0
+        while i < len(frames):
+            j = i + 1
+            braked = bool(frames[i][0].get("braked", False))
+            while j < len(frames) and bool(frames[j][0].get("braked", False)) == braked:
+                j += 1
+            run = frames[i:j]
+            if len(run) == 1:
+                self.take(*run[0])
+            else:
+                t, q, qd = (np.concatenate([f[k] for f in run]) for k in (1, 2, 3))
+                self.take(run[-1][0], t, q, qd, observed=[f[0] for f in run])
+            i = j
 
     def missing(self) -> bool:
         """Is the drives' feedback (on the sim clock: any sign of them) missing?"""

@@ -14,7 +14,10 @@ Like a drive's cyclic frame, it wakes every ``frame`` seconds, steps the physics
 steps up to the present (catching up after the process stood still) and publishes
 ``{ns}/feedback`` once per frame: the latest measurement in ``t``, ``q``, ``qd`` and every
 step's measurement since the previous message in ``frame`` (``{"t": [n], "q": [n][6],
-"qd": [n][6]}``, oldest first, the last being ``t``, ``q``, ``qd``).
+"qd": [n][6]}``, oldest first, the last being ``t``, ``q``, ``qd``). While its setpoints
+hold still (or it is braked) it publishes every ``rest_frame`` (60 ms) instead, each
+message carrying every step since the last: at rest nothing needs 50 Hz, and taking in
+the messages was a third of the service's idle CPU.
 
 Lateness is not hidden: every setpoint that arrives after its timestamp is counted and
 published with the feedback (``late_samples``), and so are those of them that a host stall
@@ -38,7 +41,7 @@ import numpy as np
 import zenoh
 
 from control.errors import PrrsError
-from control.plant import Measurement, MujocoPlant, PlantConfig, PlantTrace
+from control.plant import Measurement, MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
 from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
@@ -52,7 +55,8 @@ log = logging.getLogger("prrs.sim")
 @dataclass(frozen=True)
 class SimConfig:
     period: float = 1e-3  # physics and control period [s]
-    frame: float = 0.020  # feedback is published once per frame [s]
+    frame: float = 0.020  # feedback is published once per frame [s] ...
+    rest_frame: float = 0.060  # ... and this often while commanded to hold still [s]
     watchdog_timeout: float = 0.02  # [s] with the setpoint buffer empty: brake
     start: Pose | None = None  # where the robot is when the node starts (default home)
     # How late setpoints are told late by host stalls: see service.drives.stalls.late_by_stall.
@@ -162,6 +166,8 @@ class SimulatedDrives:
         realtime_thread()
         cfg = self.cfg
         next_wake = time.monotonic()
+        unsent: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # frames held back
+        published, was_braked_told = -math.inf, False
         while not self._stop.is_set():
             now = time.monotonic()
             with self._lock:
@@ -185,7 +191,23 @@ class SimulatedDrives:
                 p, R = self.plant.pose()
                 superseded = self.superseded
             if steps is not None:
-                self._publish(steps, m, braked, p, R, superseded)
+                # This frame's samples: the steps after the one at the last measurement
+                # (row 0), then the newest measurement.
+                unsent.append((
+                    np.append(steps.t[1:], m.t),
+                    np.vstack([steps.q[1:], m.q]),
+                    np.vstack([steps.qd[1:], m.qd]),
+                ))  # fmt: skip
+                # Commanded to hold still (or braked), a frame goes out every rest_frame
+                # only, with the samples of the frames held back: at one per 20 ms the
+                # service spent a third of its idle CPU taking them in.
+                still = braked or bool((steps.q_ref == steps.q_ref[0]).all())
+                due = now - published >= cfg.rest_frame - 1e-3
+                if not still or braked != was_braked_told or due:
+                    t, q, qd = (np.concatenate([f[k] for f in unsent]) for k in range(3))
+                    self._publish(t, q, qd, m, braked, p, R, superseded)
+                    unsent.clear()
+                    published, was_braked_told = now, braked
             next_wake += cfg.frame
             delay = next_wake - time.monotonic()
             if delay > 0:
@@ -195,27 +217,24 @@ class SimulatedDrives:
 
     def _publish(
         self,
-        steps: PlantTrace,
+        t: np.ndarray,
+        q: np.ndarray,
+        qd: np.ndarray,
         m: Measurement,
         braked: bool,
         p: np.ndarray,
         R: np.ndarray,
         superseded: tuple[float, float] | None,
     ) -> None:
-        """One frame's feedback message (see the module docstring)."""
-        # Row 0 of the steps is the measurement published last time (at their start).
-        q, qd = m.q.tolist(), m.qd.tolist()
-        frame = {
-            "t": [*steps.t[1:].tolist(), m.t],
-            "q": [*steps.q[1:].tolist(), q],
-            "qd": [*steps.qd[1:].tolist(), qd],
-        }
+        """One feedback message: the samples (t, q, q̇) since the last one, the last being
+        the measurement ``m`` (see the module docstring)."""
+        frame = {"t": t.tolist(), "q": q.tolist(), "qd": qd.tolist()}
         # Beyond the protocol's t, q, qd: the simulation's ground truth, for tests and
         # diagnostics (a real drive cannot know the platform pose).
         msg = {
             "t": m.t,
-            "q": q,
-            "qd": qd,
+            "q": m.q.tolist(),
+            "qd": m.qd.tolist(),
             "frame": frame,
             "braked": braked,
             "brakes": self.brakes,
@@ -227,4 +246,4 @@ class SimulatedDrives:
             "true_position": p.tolist(),
             "true_rotation": R.ravel().tolist(),
         }
-        self._pub.put(encode_measured(msg, steps.q, steps.qd, m.q, m.qd))
+        self._pub.put(encode_measured(msg, q, qd))
