@@ -219,7 +219,7 @@ class MotionService:
         Holding still with nothing planned, once per ``cfg.rest_tick``."""
         realtime_thread()
         ctx, stream, sup, inbox = self.ctx, self.stream, self.supervisor, self._feedback_inbox
-        last_state = -math.inf
+        next_state = -math.inf
         tick, idle = self.cfg.tick, False
         while not self._stop_event.is_set():
             try:
@@ -247,9 +247,12 @@ class MotionService:
                 tl = stream.timeline
                 resting = sup.fault is None and (tl is None or tl.segment_at(now) is None)
                 period = self.cfg.state_period * (5 if resting else 1)
-                if now >= last_state + period - 1e-3:
+                # Due times on a schedule, not a period after the last one: the stream
+                # wakes at the feedback's pace (every 60 ms at rest), and 100 ms after
+                # each would make 120 ms, 8 Hz.
+                if now >= next_state - 1e-3:
                     self._publish_state(now)
-                    last_state = now
+                    next_state = max(next_state + period, now + period / 2)
                 idle = resting and not sup.goals.settling and (tl is None or not tl.segments)
             except Exception:
                 log.exception("streaming step failed")
