@@ -314,8 +314,13 @@ class Recorder:
         # Its log goes where the service's goes. In a session of its own and ignoring
         # SIGINT and SIGTERM (a Ctrl-C or a stop of the whole group must not cut the file
         # short), it ends when the pipe closes.
+        # rerun warns once per file that it has no footer (we chose that: open_recording).
+        env = {**os.environ}
+        env.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
         try:
-            self._writer = subprocess.Popen(args, stdin=subprocess.PIPE, start_new_session=True)
+            self._writer = subprocess.Popen(
+                args, stdin=subprocess.PIPE, start_new_session=True, env=env
+            )
         except OSError:  # the service runs on without diagnostics
             log.exception("diagnostics: the writer process did not start; not recording")
             self._broken = True
@@ -718,7 +723,11 @@ def open_recording(
     rec.set_log_tick_enabled(False)
     sinks: list[Any] = []
     if save is not None:
-        sinks.append(rr.FileSink(save))
+        # No footer: with one, the sink keeps every chunk's metadata in memory until the
+        # file closes (rerun's docs: it "grows linearly with the number of chunks"),
+        # ~3 KB per chunk here, ~21 chunks a second: the writer grew 40 MB per 10 min.
+        # Without it reading scans the whole file, which prrs inspect does anyway.
+        sinks.append(rr.FileSink(save, write_footer=False))
     if spawn and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         # rerun would start a viewer that dies at once, then wait 6 s for it
         log.warning("diagnostics: no display to spawn a rerun viewer on")

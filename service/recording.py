@@ -21,6 +21,7 @@ without it (made before the timelines moved to 0) reads as it was written.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,7 +88,11 @@ class Recording:
         from rerun.chunk import RrdReader  # rerun 0.41
 
         self.path = Path(path)
-        reader = RrdReader(str(self.path))
+        with warnings.catch_warnings():
+            # Our recordings are written without a footer (service.diagnostics.open_recording):
+            # rerun says so on every read; a whole-file read loses nothing by it.
+            warnings.filterwarnings("ignore", message=".*footer.*")
+            reader = RrdReader(str(self.path))
         stores = reader.recordings()
         if not stores:
             raise ValueError(f"{self.path}: no recording in the file")

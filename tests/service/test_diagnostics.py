@@ -126,7 +126,12 @@ def test_the_file_is_complete_and_holds_the_entity_tree_and_the_blueprint(
     """After SIGTERM the .rrd verifies; the scene, the slider series and the event log are
     there with their static parts, and the blueprint has the views it promises."""
     rerun_cli = Path(sys.executable).with_name("rerun")
-    verify = subprocess.run([str(rerun_cli), "rrd", "verify", str(run.rrd)], capture_output=True)
+    # Written without a footer (service.diagnostics.open_recording: it cost the writer
+    # 40 MB per 10 min), so rerun verifies the chunks, not the manifest.
+    verify = subprocess.run(
+        [str(rerun_cli), "rrd", "verify", "--check-footers", "false", str(run.rrd)],
+        capture_output=True,
+    )
     assert verify.returncode == 0, verify.stderr.decode()
     assert rec.application_id == "prrs"
     for entity in (
