@@ -46,8 +46,9 @@ from service.stream import Stream
 from service.supervisor import Supervisor
 from service.timeline import Segment, Timeline
 
-Planned = tuple[str, float, Trajectory, list[Segment]]  # motion id, start, plan, replaced
-Announce = Callable[[str, float, Trajectory, list[Segment]], None]  # the same, told
+Planned = tuple[str, float, Trajectory]  # motion id, start, plan
+#: Told under the splice's lock: the motion id, start and plan, and what it replaced.
+Announce = Callable[[str, float, Trajectory, list[Segment]], None]
 
 
 class Commands:
@@ -142,7 +143,7 @@ class Commands:
         with self._command_lock:
             tl = self._require_ready()
             plan_here = self._plan_on_sim_clock if ctx.sim else self._plan_on_wall_clock
-            motion_id, t_start, traj, _ = plan_here(req, tl, announce)
+            motion_id, t_start, traj = plan_here(req, tl, announce)
         self.stream.send(ctx.now())  # the new samples go out now, not at the next tick
         summary = traj.summary()
         out = {"ok": True, "motion_id": motion_id, "starts_at": t_start, **summary}
@@ -180,7 +181,7 @@ class Commands:
                 # Whatever came of the plan, the stream goes on: the drives wait for it
                 # (a stop spliced meanwhile, e.g. a fault's, could not be sent while held).
                 stream.send(ctx.now())
-        return motion_id, t_start, traj, replaced
+        return motion_id, t_start, traj
 
     def _plan_on_wall_clock(self, req: MotionRequest, tl: Timeline, announce: Announce) -> Planned:
         ctx, cfg = self.ctx, self.ctx.cfg
@@ -218,7 +219,7 @@ class Commands:
                     motion_id = uuid.uuid4().hex[:12]
                     replaced = self.stream.splice([Segment(traj, t_start, motion_id)])
                     announce(motion_id, t_start, traj, replaced)
-                    return motion_id, t_start, traj, replaced
+                    return motion_id, t_start, traj
         raise PlanningFailedError("planning missed its deadline four times")
 
     # ---- stop, reset, status, events -------------------------------------------------

@@ -253,7 +253,9 @@ class MotionService:
                 if now >= next_state - 1e-3:
                     self._publish_state(now)
                     next_state = max(next_state + period, now + period / 2)
-                idle = resting and not sup.goals.settling and (tl is None or not tl.segments)
+                # Holding still with nothing planned (so nothing runs now either).
+                planned = tl is not None and bool(tl.segments)
+                idle = sup.fault is None and not sup.goals.settling and not planned
             except Exception:
                 log.exception("streaming step failed")
                 idle = False

@@ -110,11 +110,8 @@ class Supervisor:
             while j < len(frames) and bool(frames[j][0].get("braked", False)) == braked:
                 j += 1
             run = frames[i:j]
-            if len(run) == 1:
-                self.take(*run[0])
-            else:
-                t, q, qd = (np.concatenate([f[k] for f in run]) for k in (1, 2, 3))
-                self.take(run[-1][0], t, q, qd, observed=[f[0] for f in run])
+            t, q, qd = (np.concatenate([f[k] for f in run]) for k in (1, 2, 3))
+            self.take(run[-1][0], t, q, qd, observed=[f[0] for f in run])
             i = j
 
     def missing(self) -> bool:
