@@ -94,6 +94,31 @@ def json_type(v: Any) -> str:
     return f"non-JSON {type(v).__name__}"  # a caller's own value (not from a body)
 
 
+def number_in_range(
+    v: Any, low: float, high: float, where: str, *, unit: str, field: str | None = None
+) -> float:
+    """A decoded JSON value as a float in [low, high], else an :class:`InvalidRequestError`
+    whose ``details`` name the ``field`` (default ``where``) and the ``range`` [low, high].
+
+    Every physical quantity that enters from outside is bounded here, where it enters: a
+    number far beyond the robot (1e308 m) would otherwise overflow the arithmetic after it
+    into infinities and NaN, which no reply may carry and no solver takes."""
+    if not is_finite_number(v):
+        raise InvalidRequestError(
+            f"{where}: expected a finite number [{unit}], got {describe(v)}",
+            field=field or where,
+            range=[low, high],
+        )
+    x = float(v)
+    if not low <= x <= high:
+        raise InvalidRequestError(
+            f"{where}: {x:g} {unit} is outside [{low:g}, {high:g}] {unit}",
+            field=field or where,
+            range=[low, high],
+        )
+    return x
+
+
 def is_finite_number(v: Any) -> bool:
     """Whether a decoded JSON value is a finite number: not a boolean, not NaN or infinite,
     not an integer beyond double range (``math.isfinite(10**400)`` raises OverflowError)."""

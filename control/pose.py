@@ -7,15 +7,22 @@ R = Rz(yaw)·Ry(pitch)·Rx(roll) (fixed axes X, Y, Z, in that order). Batches of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from control.errors import InvalidRequestError, describe, is_finite_number
+from control.errors import InvalidRequestError, describe, number_in_range
 
 Array = NDArray[np.float64]
+
+#: What a pose (or a frame offset, or a displacement) may hold, per element [m]: far
+#: beyond any robot this controls, near enough that no arithmetic on it overflows.
+POSITION_RANGE = (-10.0, 10.0)
+#: Roll, pitch and yaw [rad]: one turn either way.
+ANGLE_RANGE = (-2 * math.pi, 2 * math.pi)
 
 
 def matrix_from_rpy(rpy: ArrayLike) -> Array:
@@ -80,7 +87,8 @@ class Pose:
 
         Raises :class:`InvalidRequestError` whatever ``d`` is, with ``details["field"]``
         naming the wrong field: ``where`` itself, ``where.position``, ``where.rpy`` or the
-        first unknown field.
+        first unknown field. Positions lie in :data:`POSITION_RANGE`, angles in
+        :data:`ANGLE_RANGE` (``details["range"]`` says which).
         """
         if not isinstance(d, dict):
             raise InvalidRequestError(
@@ -96,8 +104,8 @@ class Pose:
         if "position" not in d:
             raise InvalidRequestError(f"{where}.position: missing", field=f"{where}.position")
         vals = [
-            *_vector3(d["position"], f"{where}.position"),
-            *_vector3(d.get("rpy", [0.0, 0.0, 0.0]), f"{where}.rpy"),
+            *_vector3(d["position"], f"{where}.position", POSITION_RANGE, "m"),
+            *_vector3(d.get("rpy", [0.0, 0.0, 0.0]), f"{where}.rpy", ANGLE_RANGE, "rad"),
         ]
         return cls.from_array(vals)
 
@@ -112,17 +120,13 @@ class Pose:
         return matrix_from_rpy(np.array(self.rpy))
 
 
-def _vector3(v: Any, where: str) -> list[float]:
-    """Three finite JSON numbers (booleans are not numbers here), or a typed error naming
-    ``where`` (and, in the message, which element is wrong)."""
+def _vector3(v: Any, where: str, bounds: tuple[float, float], unit: str) -> list[float]:
+    """Three JSON numbers within ``bounds`` (booleans are not numbers here), or a typed
+    error naming ``where`` (and, in the message, which element is wrong)."""
     if not isinstance(v, list) or len(v) != 3:
         got = f"{len(v)} elements" if isinstance(v, list) else describe(v)
         raise InvalidRequestError(
             f"{where}: expected an array of 3 finite numbers, got {got}", field=where
         )
-    for i, e in enumerate(v):
-        if not is_finite_number(e):
-            raise InvalidRequestError(
-                f"{where}[{i}]: expected a finite number, got {describe(e)}", field=where
-            )
-    return [float(e) for e in v]
+    return [number_in_range(e, *bounds, f"{where}[{i}]", unit=unit, field=where)
+            for i, e in enumerate(v)]  # fmt: skip

@@ -30,12 +30,11 @@ The validation is total: whatever JSON value stands in any place of the body, at
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from typing import Any
 
-from control.errors import InvalidRequestError, describe, is_finite_number
-from control.pose import Pose
+from control.errors import InvalidRequestError, describe, number_in_range
+from control.pose import ANGLE_RANGE, POSITION_RANGE, Pose
 from planner.soft_limits import SoftLimits
 
 MAX_WAYPOINTS = 64
@@ -43,8 +42,11 @@ MAX_BODY_BYTES = 64 * 1024
 #: A timed trajectory's body: 100,000 poses of ~160 bytes (17 significant digits) and their
 #: times fit twice over. Only a body whose kind is "trajectory" may exceed MAX_BODY_BYTES.
 MAX_TRAJECTORY_BODY_BYTES = 32 * 1024 * 1024
-#: At most this many times and poses in a timed trajectory (planner.timed.MAX_POSES).
+#: At most this many times and poses in a timed trajectory.
 MAX_POSES = 100_000
+#: A timed trajectory lasts at most this long [s]: every sample is kept in memory with its
+#: IK, rates and forces. Every time lies in [0, MAX_DURATION].
+MAX_DURATION = 300.0
 MAX_TAG_LENGTH = 200
 #: The slowest speed: 1/100 of the limits' time scale (a 1 cm move then takes ~25 s; at
 #: 1e-3 it took 252 s and 250,000 samples to plan, below 1e-6 ruckig fails).
@@ -171,12 +173,7 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
             f"unknown field(s) {unknown} for kind {kind!r}; allowed: {sorted(allowed)}",
             field=unknown[0],
         )
-    speed = d.get("speed", 1.0)
-    if not is_finite_number(speed) or not MIN_SPEED <= float(speed) <= 1.0:
-        raise InvalidRequestError(
-            f"speed: got {describe(speed)}; expected a number in [{MIN_SPEED:g}, 1]",
-            field="speed",
-        )
+    speed = number_in_range(d.get("speed", 1.0), MIN_SPEED, 1.0, "speed", unit="of the limits")
     tag = d.get("tag")
     if "tag" in d and (not isinstance(tag, str) or len(tag) > MAX_TAG_LENGTH):
         raise InvalidRequestError(
@@ -217,7 +214,7 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
                 field="waypoints",
             )
         waypoints = tuple(Pose.from_dict(p, f"waypoints[{i}]") for i, p in enumerate(w))
-    return MotionRequest(kind, target, waypoints, float(speed), tag, start, tool, work,
+    return MotionRequest(kind, target, waypoints, speed, tag, start, tool, work,
                          relative, times, poses)  # fmt: skip
 
 
@@ -232,8 +229,8 @@ def _oversized(size: int) -> None:
 
 def _timed(d: dict[str, Any]) -> tuple[tuple[float, ...], tuple[Pose, ...]]:
     """A trajectory's ``times`` and ``poses``: as many of each, 2 to :data:`MAX_POSES`,
-    finite numbers and poses (the grid, t0 = 0 and the order are checked by
-    :func:`planner.timed.grid_indices` when it is planned)."""
+    times in [0, :data:`MAX_DURATION`] s and poses (the grid, t0 = 0 and the order are
+    checked by :func:`planner.timed.grid_indices` when it is planned)."""
     t = d.get("times")
     if not isinstance(t, list) or not 2 <= len(t) <= MAX_POSES:
         raise InvalidRequestError(
@@ -241,12 +238,8 @@ def _timed(d: dict[str, Any]) -> tuple[tuple[float, ...], tuple[Pose, ...]]:
             + (f"{len(t)}" if isinstance(t, list) else describe(t)),
             field="times",
         )
-    for i, x in enumerate(t):
-        if not is_finite_number(x):
-            raise InvalidRequestError(
-                f"times[{i}]: expected a finite number [s], got {describe(x)}",
-                field=f"times[{i}]",
-            )
+    times = tuple(number_in_range(x, 0.0, MAX_DURATION, f"times[{i}]", unit="s")
+                  for i, x in enumerate(t))  # fmt: skip
     p = d.get("poses")
     if not isinstance(p, list) or len(p) != len(t):
         raise InvalidRequestError(
@@ -255,20 +248,24 @@ def _timed(d: dict[str, Any]) -> tuple[tuple[float, ...], tuple[Pose, ...]]:
             field="poses",
         )
     poses = tuple(_plain_pose(x) or Pose.from_dict(x, f"poses[{i}]") for i, x in enumerate(p))
-    return tuple(float(x) for x in t), poses
+    return times, poses
 
 
 def _plain_pose(x: Any) -> Pose | None:
-    """The pose of ``x`` when it is plainly valid (only floats, finite), else None: then
-    :meth:`Pose.from_dict` decides, and names what is wrong. About 40× faster than
-    from_dict: 100,000 poses in a fraction of a second on the service's thread."""
+    """The pose of ``x`` when it is plainly valid (only floats, within their ranges), else
+    None: then :meth:`Pose.from_dict` decides, and names what is wrong. About 40× faster
+    than from_dict: 100,000 poses in a fraction of a second on the service's thread."""
     if type(x) is not dict or not x.keys() <= _POSE_KEYS:
         return None
     p, r = x.get("position"), x.get("rpy", _ZEROS)
     if type(p) is not list or type(r) is not list or len(p) != 3 or len(r) != 3:
         return None
-    for v in (*p, *r):
-        if type(v) is not float or not math.isfinite(v):
+    (p_lo, p_hi), (a_lo, a_hi) = POSITION_RANGE, ANGLE_RANGE
+    for v in p:  # a NaN fails the comparison too
+        if type(v) is not float or not p_lo <= v <= p_hi:
+            return None
+    for v in r:
+        if type(v) is not float or not a_lo <= v <= a_hi:
             return None
     return Pose((p[0], p[1], p[2]), (r[0], r[1], r[2]))
 

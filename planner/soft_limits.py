@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from control.errors import InvalidRequestError, LimitViolationError, describe, is_finite_number
-from control.pose import rpy_from_matrix
+from control.errors import InvalidRequestError, LimitViolationError, describe, number_in_range
+from control.pose import ANGLE_RANGE, POSITION_RANGE, rpy_from_matrix
 
 Array = NDArray[np.float64]
 
@@ -42,7 +42,8 @@ class SoftLimits:
     def from_value(cls, v: Any, where: str = "soft_limits") -> SoftLimits | None:
         """``null`` (no box) or ``{"min": [6], "max": [6]}`` with min ≤ max per axis; any
         other value is an :class:`InvalidRequestError` naming ``where``, ``where.min``,
-        ``where.max``, ``where.min[i]`` or ``where.max[i]``."""
+        ``where.max``, ``where.min[i]`` or ``where.max[i]``. Positions lie in
+        :data:`control.pose.POSITION_RANGE`, angles in :data:`control.pose.ANGLE_RANGE`."""
         if v is None:
             return None
         if not isinstance(v, dict):
@@ -67,13 +68,11 @@ class SoftLimits:
                     f"{f}: expected 6 numbers [x, y, z, roll, pitch, yaw], got {describe(x)}",
                     field=f,
                 )
-            for i, e in enumerate(x):
-                if not is_finite_number(e):
-                    raise InvalidRequestError(
-                        f"{f}[{i}] ({AXES[i]}): expected a finite number, got {describe(e)}",
-                        field=f"{f}[{i}]",
-                    )
-            out[side] = tuple(float(e) for e in x)
+            bounds = [(POSITION_RANGE, "m")] * 3 + [(ANGLE_RANGE, "rad")] * 3
+            out[side] = tuple(
+                number_in_range(e, *r, f"{f}[{i}] ({AXES[i]})", unit=u, field=f"{f}[{i}]")
+                for i, (e, (r, u)) in enumerate(zip(x, bounds, strict=True))
+            )
         for i, (lo, hi) in enumerate(zip(out["min"], out["max"], strict=True)):
             if lo > hi:
                 raise InvalidRequestError(

@@ -68,14 +68,11 @@ from planner.frames import (
     tools_in_base,
 )
 from planner.limits import TOLERANCE
+from planner.request import MAX_DURATION, MAX_POSES
 from planner.trajectory import PlatformState, Trajectory, build_trajectory
 
 Array = NDArray[np.float64]
 
-#: At most this many poses in one timed trajectory.
-MAX_POSES = 100_000
-#: At most this long [s]: every sample is kept in memory with its IK, rates and forces.
-MAX_DURATION = 300.0
 #: A given time counts as on the control grid within this [s].
 GRID_TOLERANCE = 1e-9
 #: The first pose counts as the start pose within this distance [m] and angle [rad].

@@ -26,12 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from control.errors import (
-    InvalidRequestError,
-    PlanningFailedError,
-    describe,
-    is_finite_number,
-)
+from control.errors import InvalidRequestError, PlanningFailedError, describe, number_in_range
 from control.kinematics import inverse_kinematics
 from control.pose import Pose, rpy_from_matrix
 from control.screws import exp_so3
@@ -45,6 +40,10 @@ from service.protocol import FaultActiveError
 from service.stream import Stream
 from service.supervisor import Supervisor
 from service.timeline import Segment, Timeline
+
+#: A travel direction's elements (any scale: it is normalised) and its least norm.
+DIRECTION_RANGE = (-1e6, 1e6)
+MIN_DIRECTION_NORM = 1e-9
 
 Planned = tuple[str, float, Trajectory]  # motion id, start, plan
 #: Told under the splice's lock: the motion id, start and plan, and what it replaced.
@@ -354,14 +353,20 @@ class Commands:
                 f"unknown field(s) {unknown}; allowed: ['direction', 'from']", field=unknown[0]
             )
         v = d.get("direction")
-        if not (isinstance(v, list) and len(v) == 6 and all(is_finite_number(x) for x in v)):
+        if not (isinstance(v, list) and len(v) == 6):
             raise InvalidRequestError(
                 f"direction: expected 6 finite numbers [dx, dy, dz, wx, wy, wz], got {describe(v)}",
                 field="direction",
             )
-        direction = np.array(v, dtype=float)
-        if not np.isfinite(np.linalg.norm(direction)) or not np.any(direction):
-            raise InvalidRequestError("direction: expected a non-zero 6-vector", field="direction")
+        direction = np.array([number_in_range(x, *DIRECTION_RANGE, f"direction[{i}]", unit="",
+                                              field="direction")
+                              for i, x in enumerate(v)])  # fmt: skip
+        if not np.linalg.norm(direction) >= MIN_DIRECTION_NORM:
+            raise InvalidRequestError(
+                f"direction: its norm is under {MIN_DIRECTION_NORM:g}: no direction",
+                field="direction",
+                range=[MIN_DIRECTION_NORM, None],
+            )
         if "from" in d:
             pose = Pose.from_dict(d["from"], "from")
             p, R = np.array(pose.position), pose.rotation

@@ -54,7 +54,14 @@ from service.context import NodeContext, Observer, ServiceConfig
 from service.events import EventLog
 from service.handlers import Commands
 from service.planning import PlannerProcess
-from service.protocol import encode, encode_stream, error_reply, internal_error_reply, keys
+from service.protocol import (
+    encode,
+    encode_reply,
+    encode_stream,
+    error_reply,
+    internal_error_reply,
+    keys,
+)
 from service.realtime import realtime_thread
 from service.stream import Stream
 from service.supervisor import Supervisor
@@ -188,7 +195,7 @@ class MotionService:
         except Exception as exc:  # a bug: reply, log, keep serving
             log.exception("query on %s failed", key)
             reply = internal_error_reply(exc)
-        query.reply(key, encode(reply))
+        query.reply(key, encode_reply(reply))
 
     # ---- feedback --------------------------------------------------------------------
 

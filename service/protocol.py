@@ -95,6 +95,26 @@ def internal_error_reply(exc: BaseException) -> dict[str, Any]:
     }
 
 
+def encode_reply(reply: dict[str, Any]) -> bytes:
+    """A query's reply as JSON bytes, whatever it holds: a reply that cannot be encoded
+    (an infinite number in an error's details, an object that is not JSON) is answered
+    ``internal`` with the reason, never with silence."""
+    try:
+        return encode(reply)
+    except (TypeError, ValueError, OverflowError, RecursionError) as exc:
+        return encode(
+            {
+                "ok": False,
+                "error": {
+                    "code": "internal",
+                    "message": f"internal error: the reply could not be encoded "
+                    f"({type(exc).__name__}: {exc})",
+                    "details": {"type": type(exc).__name__},
+                },
+            }
+        )
+
+
 def _plain(v: Any) -> Any:
     if isinstance(v, np.ndarray):
         return v.tolist()

@@ -20,10 +20,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from control.errors import InvalidRequestError, is_finite_number
+from control.errors import InvalidRequestError, is_finite_number, number_in_range
 
 #: Steps in one script at most (a 10-minute script of 1 s moves has 600).
 MAX_STEPS = 100_000
+#: A step's ``at`` and ``after`` [s] (a simulated run of over eleven days is no test).
+MAX_TIME = 1e6
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,7 @@ def _time(value: Any, where: str, name: str) -> float:
         raise InvalidRequestError(f"{where}: {name} must be a number of seconds", field=name)
     if value < 0:
         raise InvalidRequestError(f"{where}: {name} is negative ({value:g} s)", field=name)
-    return float(value)
+    return number_in_range(value, 0.0, MAX_TIME, f"{where}: {name}", unit="s", field=name)
 
 
 def parse_script(data: Any) -> list[Step]:

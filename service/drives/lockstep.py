@@ -29,18 +29,27 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from control.errors import InvalidRequestError, PrrsError, is_finite_number
+from control.errors import InvalidRequestError, PrrsError, number_in_range
 from control.plant import DriveSamples, MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
 from planner.request import decode_json
 from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
-from service.protocol import encode, encode_measured, error_reply, keys
+from service.protocol import (
+    encode,
+    encode_measured,
+    encode_reply,
+    error_reply,
+    internal_error_reply,
+    keys,
+)
 
 log = logging.getLogger("prrs.sim")
 
 #: Wall-clock period of the liveness messages while time stands still [s].
 ALIVE_PERIOD = 0.5
+#: The latest time budget a runner may give [s] (``null`` runs freely).
+MAX_SIM_TIME = 1e6
 
 
 @dataclass(frozen=True)
@@ -171,29 +180,25 @@ class LockstepDrives:
             with self._cond:
                 if "until" in body:
                     until = body["until"]
-                    if until is None:
-                        self._until = math.inf
-                    elif is_finite_number(until):
-                        if until < 0:
-                            raise InvalidRequestError(
-                                f"until: got {until!r}; expected a time ≥ 0 [s]", field="until"
-                            )
-                        self._until = float(until)
-                    else:
-                        raise InvalidRequestError(
-                            "until: expected a number ≥ 0 or null", field="until"
-                        )
+                    self._until = (
+                        math.inf
+                        if until is None
+                        else number_in_range(until, 0.0, MAX_SIM_TIME, "until", unit="s")
+                    )
                     self._cond.notify_all()
                 reply = self._report()
         except (PrrsError, ValueError) as exc:
             err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
             reply = error_reply(err)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/run query failed")
+            reply = internal_error_reply(exc)
         else:
             if body.get("wait") and not math.isinf(self._until):
                 # Not on zenoh's thread: it also delivers the setpoints time waits for.
                 threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
                 return
-        query.reply(self.keys["sim_run"], encode(reply))
+        query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _reply_at_budget(self, query: zenoh.Query) -> None:
         """Reply once time has reached the budget (or after 60 s of wall time)."""
@@ -205,7 +210,7 @@ class LockstepDrives:
                         break
             reply = self._report()
         with query:
-            query.reply(self.keys["sim_run"], encode(reply))
+            query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _report(self) -> dict[str, Any]:
         p, R = self.plant.pose()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from typing import Any
 
 import pytest
@@ -12,8 +13,10 @@ from hypothesis import strategies as st
 
 from control import InvalidRequestError
 from control.errors import json_type
+from control.pose import ANGLE_RANGE, POSITION_RANGE
 from planner.request import (
     MAX_BODY_BYTES,
+    MAX_DURATION,
     MAX_POSES,
     MAX_TAG_LENGTH,
     MAX_TRAJECTORY_BODY_BYTES,
@@ -369,3 +372,66 @@ def test_several_wrong_types_give_an_invalid_request_naming_one_of_them(
     body, fields = case
     err = _refused(body)
     assert err.details["field"] in fields, (err.details, err.message)
+
+
+# ---- every physical quantity within its stated range, where it enters ----------------
+
+TWO_PI = 2 * math.pi
+#: (a body, the path to one number in it, the field the refusal names, the range).
+PLACES: list[tuple[dict[str, Any], Path, str, tuple[float, float]]] = [
+    ({"kind": "ptp", "target": POSE}, ("target", "position", 1), "target.position",
+     POSITION_RANGE),
+    ({"kind": "ptp", "target": POSE}, ("target", "rpy", 2), "target.rpy", ANGLE_RANGE),
+    ({"kind": "ptp", "target": POSE, "relative": True}, ("target", "position", 0),
+     "target.position", POSITION_RANGE),
+    ({"kind": "path", "waypoints": [POSE, POSE]}, ("waypoints", 1, "position", 2),
+     "waypoints[1].position", POSITION_RANGE),
+    ({"kind": "ptp", "target": POSE, "tool": POSE}, ("tool", "position", 2), "tool.position",
+     POSITION_RANGE),
+    ({"kind": "ptp", "target": POSE, "work": POSE}, ("work", "rpy", 0), "work.rpy",
+     ANGLE_RANGE),
+    ({"kind": "ptp", "target": POSE, "start": POSE}, ("start", "position", 0),
+     "start.position", POSITION_RANGE),
+    ({"kind": "trajectory", "times": [0.0, 0.5], "poses": [POSE, POSE]}, ("times", 1),
+     "times[1]", (0.0, MAX_DURATION)),
+    ({"kind": "trajectory", "times": [0.0, 0.5], "poses": [POSE, POSE]},
+     ("poses", 1, "position", 0), "poses[1].position", POSITION_RANGE),
+    ({"kind": "trajectory", "times": [0.0, 0.5], "poses": [POSE, POSE]},
+     ("poses", 0, "rpy", 1), "poses[0].rpy", ANGLE_RANGE),
+    ({"kind": "ptp", "target": POSE, "speed": 0.5}, ("speed",), "speed", (MIN_SPEED, 1.0)),
+]  # fmt: skip
+EXTREMES = [1e308, -1e308, 1.7e308, -1.7e308, 10**300]
+
+
+@pytest.mark.parametrize(("body", "path", "field", "bounds"), PLACES)
+def test_every_quantity_is_bounded_where_it_enters(
+    body: dict[str, Any], path: Path, field: str, bounds: tuple[float, float]
+) -> None:
+    """Beyond its range (by a hair, or by 1e308) a number is an invalid_request naming the
+    field and the range, never a number the planner gets; the bounds themselves parse, and
+    so do the subnormal 1e-320 and -0.0 wherever 0 lies in the range."""
+    lo, hi = bounds
+    span = hi - lo
+    body = json.loads(json.dumps(body))  # no shared poses: one place changes at a time
+    for v in [hi + 1e-6 * span, lo - 1e-6 * span, *EXTREMES]:
+        with pytest.raises(InvalidRequestError) as err:
+            parse_request(replaced(body, path, v))
+        assert err.value.details["field"] == field, err.value.message
+        assert err.value.details["range"] == [lo, hi], err.value.details
+        json.dumps(err.value.to_dict(), allow_nan=False)  # the reply can carry it
+    for v in [lo, hi] + ([1e-320, -0.0] if lo <= 0.0 <= hi else []):
+        if path[0] == "times" and v != get(body, path):
+            continue  # times must increase: only the range is the point here
+        parse_request(replaced(body, path, v))
+
+
+def test_soft_limits_are_bounded_like_poses() -> None:
+    """A box corner beyond 10 m or 2π is refused naming the element and the range."""
+    box = {"min": [-0.1] * 6, "max": [0.1] * 6}
+    for side, i, v, bounds in (("max", 0, 1e308, POSITION_RANGE), ("min", 5, -7.0, ANGLE_RANGE),
+                               ("min", 2, -1.7e308, POSITION_RANGE)):  # fmt: skip
+        bad = replaced(box, (side, i), v)
+        with pytest.raises(InvalidRequestError) as err:
+            SoftLimits.from_value(bad)
+        assert err.value.details["field"] == f"soft_limits.{side}[{i}]"
+        assert err.value.details["range"] == list(bounds)
