@@ -54,6 +54,9 @@ Array = NDArray[np.float64]
 
 #: Smallest share of a limit given to a coordinate (ruckig needs positive limits).
 _FLOOR = 1e-3
+#: ruckig's result codes (ruckig/result.hpp) that its Python binding has no member for:
+#: ``calculate`` raises ``ValueError("-101 is not a valid Result.")`` on them.
+_UNNAMED_RESULTS = {-101: "ErrorTrajectoryDuration", -104: "ErrorZeroLimits"}
 _MAX_REPLANS = 8
 
 
@@ -124,12 +127,35 @@ def _solve(
     inp.synchronization = Synchronization.Phase
     inp.duration_discretization = DurationDiscretization.Discrete
     traj = RuckigTrajectory(6)
-    result = Ruckig(6, dt).calculate(inp, traj)
-    if result not in (Result.Working, Result.Finished):
+    try:
+        result = Ruckig(6, dt).calculate(inp, traj)
+        status = result.name if result not in (Result.Working, Result.Finished) else None
+    except ValueError as exc:  # a code the binding cannot name: "-101 is not a valid Result."
+        head = str(exc).split(" ", 1)[0]
+        status = _UNNAMED_RESULTS.get(int(head), head) if head.lstrip("-").isdigit() else str(exc)
+    if status is not None:
         raise PlanningFailedError(
-            f"ruckig could not plan the move: {result.name}", status=result.name
+            f"ruckig could not plan the move: {status}" + _too_fast(v0, a0, lim), status=status
         )
     return traj
+
+
+def _too_fast(v0: Array, a0: Array, lim: MotionLimits) -> str:
+    """Why a move from a moving state may be beyond ruckig: the state is faster, or
+    accelerating harder, than the move's limits (a retarget at a lower speed), so ruckig
+    must brake it with the lower jerk first, over a very long time."""
+    over = (
+        np.linalg.norm(v0[:3]) > lim.velocity
+        or np.linalg.norm(v0[3:]) > lim.angular_velocity
+        or np.linalg.norm(a0[:3]) > lim.acceleration
+        or np.linalg.norm(a0[3:]) > lim.angular_acceleration
+    )
+    if not over:
+        return ""
+    return (
+        "; the platform is moving faster, or accelerating harder, than this speed allows "
+        "(retarget at a higher speed, or stop first)"
+    )
 
 
 def _sample(traj: RuckigTrajectory, t: Array) -> tuple[Array, Array, Array, Array]:

@@ -11,7 +11,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control import LimitViolationError, Pose, SingularError, UnreachableError, load_robot
+from control import (
+    LimitViolationError,
+    PlanningFailedError,
+    Pose,
+    SingularError,
+    UnreachableError,
+    load_robot,
+)
 from control.robot import robot_from_dict
 from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp, plan_stop
@@ -193,3 +200,26 @@ def test_straight_line_through_a_singular_region_is_refused_with_where() -> None
         plan_ptp(ROBOT, PlatformState.at_rest(a), b)
     assert err.value.code == "singular"
     assert "t =" in err.value.message and "condition number" in err.value.message
+
+
+def test_a_retarget_slower_than_the_state_it_starts_from_is_planning_failed() -> None:
+    """A retarget at speed 0.15 of a platform moving at 0.08 m/s and accelerating at
+    0.68 m/s² (its limits at that speed: 0.074 m/s, 0.044 m/s²): ruckig must first brake
+    it with a 0.066 m/s³ jerk and returns -101 (ErrorTrajectoryDuration), which its Python
+    binding cannot name. That is planning_failed saying why, not a ValueError (found by the
+    service's fuzz test as an ``internal`` reply); at speed 1 the same retarget plans."""
+    R = np.array([[0.9985929759337935, -0.036226921996336904, -0.03872568318780148],
+                  [0.03538853347939634, 0.9991287946739719, -0.022120202338868113],
+                  [0.03949329201102764, 0.020718633545823924, 0.9990050140565493]])  # fmt: skip
+    state = PlatformState(
+        np.array([-0.018392096840409225, -0.0027947312499461002, -0.12211768912458465]), R,
+        np.array([0.0305213554, 0.0657938426, 0.0335229020, 0.0577540388, -0.1436896578,
+                  0.2183859820]),
+        np.array([0.0, -0.6838211319, 0.0, -0.8569052381, 2.0109061911, -3.2614898124]),
+    )  # fmt: skip
+    target = Pose((-0.0022559241, -0.0091235193, -0.1353608756), (0.0, -0.0383585167, 0.0148198260))
+    with pytest.raises(PlanningFailedError) as err:
+        plan_ptp(ROBOT, state, target, speed=0.14872673491442578)
+    assert err.value.details["status"] == "ErrorTrajectoryDuration"
+    assert "faster, or accelerating harder, than this speed allows" in err.value.message
+    assert plan_ptp(ROBOT, state, target).limits.ok
