@@ -17,9 +17,9 @@ import numpy as np
 
 from control import inverse_kinematics, load_robot
 from control.dynamics import complete_inverse_dynamics, paper_inverse_dynamics
-from control.mujoco_model import load_mujoco, solve_inverse_dynamics
 from control.pose import matrix_from_rpy
 from control.rates import chain_rates
+from control.sim.mujoco_model import load_mujoco, solve_inverse_dynamics
 
 
 def main() -> None:

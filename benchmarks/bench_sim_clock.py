@@ -25,7 +25,7 @@ import numpy as np
 
 from benchmarks.proc import usage
 from control import load_robot
-from control.plant import MujocoPlant
+from control.sim.plant import MujocoPlant
 from service.demo import _script
 from service.runner import SimRun, run_script
 from service.script import parse_script

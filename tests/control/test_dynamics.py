@@ -17,11 +17,11 @@ from control.dynamics import (
     paper_inverse_dynamics,
     platform_dynamics,
 )
-from control.mujoco_model import inverse_dynamics as mujoco_inverse_dynamics
-from control.mujoco_model import load_mujoco
 from control.rates import chain_rates
 from control.robot import robot_from_dict
 from control.screws import log_so3, rotation_about_axis
+from control.sim.mujoco_model import inverse_dynamics as mujoco_inverse_dynamics
+from control.sim.mujoco_model import load_mujoco
 from tests.control.motion import Motion, central_difference, sinusoidal
 
 if sys.version_info >= (3, 11):

@@ -21,9 +21,9 @@ from control.laws import (
     computed_torque,
     drive_pd,
 )
-from control.plant import DriveSamples, MujocoPlant, PlantConfig
 from control.robot import Robot, robot_from_dict
 from control.screws import exp_so3, rotation_about_axis
+from control.sim.plant import DriveSamples, MujocoPlant, PlantConfig
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from control import inverse_kinematics, load_robot, matrix_from_rpy
-from control.mujoco_model import (
+from control.screws import exp_so3
+from control.sim.mujoco_model import (
     build_mjcf,
     inverse_dynamics,
     load_mujoco,
@@ -19,7 +20,6 @@ from control.mujoco_model import (
     simulate,
     solve_inverse_dynamics,
 )
-from control.screws import exp_so3
 
 ROBOT = load_robot()
 MR = load_mujoco(ROBOT)

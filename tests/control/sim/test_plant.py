@@ -3,7 +3,7 @@ plant, saturation, the watchdog's brake, reset, command playback and the perturb
 
 The feedforward is always computed from the unperturbed robot; the plant's physics has
 other masses, friction and noise, so no test here is the model checking itself.
-Run ``python -m tests.control.test_plant`` to print the tracking table.
+Run ``python -m tests.control.sim.test_plant`` to print the tracking table.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from control.dynamics import complete_inverse_dynamics
 from control.errors import InvalidRequestError
 from control.feedforward import slider_commands
 from control.laws import DriveGains
-from control.plant import (
+from control.screws import exp_so3, log_so3
+from control.sim.plant import (
     DriveFaultError,
     DriveSamples,
     Friction,
@@ -31,7 +32,6 @@ from control.plant import (
     PlantTrace,
     perturbed_robot,
 )
-from control.screws import exp_so3, log_so3
 
 ROBOT = load_robot()
 DT = 1e-3
@@ -184,7 +184,7 @@ def test_with_ten_percent_heavier_bodies_only_the_model_error_is_left(motion: st
 
 
 def tracking_table() -> str:
-    """The table of both plants, for the record (``python -m tests.control.test_plant``)."""
+    """The table of both plants, for the record (``python -m tests.control.sim.test_plant``)."""
     rows = [
         "| plant | case | RMS FF+PD [µm] | RMS PD [µm] | ratio | max FF+PD [µm] | max PD [µm] "
         "| settle FF+PD [s] | settle PD [s] | step [µs] |",
