@@ -24,8 +24,8 @@ import numpy as np
 import zenoh
 
 from control import load_robot
-from service.launch import LocalStack
 from service.network import make_config
+from service.stack.launch import LocalStack
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)

@@ -35,7 +35,7 @@ import numpy as np
 
 from control import load_robot
 from control.errors import PrrsError
-from service.launch import LocalStack
+from service.stack.launch import LocalStack
 
 TICK = os.sysconf("SC_CLK_TCK")
 ROBOT = load_robot()

@@ -20,7 +20,7 @@ On a fixed suite of 6-D waypoint paths (the paper's two cases as 2-waypoint path
       here independently of ``control/`` (target ≤ 3×).
 (d) the check planner under issue 9's soak load, in process and without zenoh (the
     service's own 50-client run is ``benchmarks.bench_load``): reply p99 and ``busy``
-    refusals (see ``service.planning``).
+    refusals (see ``service.node.planning``).
 Every sample of every plan keeps every limit (asserted).
 
 Run: ``python -m benchmarks.bench_planner [--repeat N] [--no-checks]``.
@@ -235,10 +235,10 @@ def stages(robot: Robot, wps: list[Pose], repeat: int) -> dict[str, float]:
 def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> list[str]:
     """(d) The check planner under issue 9's soak load, without zenoh: ``clients`` threads
     each sending ``queries`` ptp checks (five targets) every 0.5 s to one
-    ``service.planning.PlannerProcess``, from rest (identical checks: shared and cached)
+    ``service.node.planning.PlannerProcess``, from rest (identical checks: shared and cached)
     and from a moving state (every start state different: all planned, the queue bounded).
     Reply latency p50 / p99 / max and the ``busy`` refusals (target p99 <= 200 ms)."""
-    from service.planning import PlannerProcess
+    from service.node.planning import PlannerProcess
 
     proc = PlannerProcess(robot, dt=1e-3, model="complete", nice=5)
     home = np.asarray(robot.home.position)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from control import load_robot
-from service.launch import LocalStack
+from service.stack.launch import LocalStack
 
 
 def _cpu_seconds(pid: int) -> float:

@@ -4,7 +4,7 @@ what each process costs (CPU from /proc, resident memory).
     python -m benchmarks.bench_sim_clock [--runs 3] [--rerun] [--minutes M]
 
 Each run starts a fresh stack (`prrs serve --clock sim`, `prrs sim --clock sim`) through
-:class:`service.runner.SimRun`, plays the demo's five motions (``--minutes M``: back and
+:class:`service.stack.runner.SimRun`, plays the demo's five motions (``--minutes M``: back and
 forth for M simulated minutes instead) and prints per run: simulated time, wall time,
 their ratio (target ≥ 3 on this 2-vCPU machine, ≥ 1 under ``slow-host --cpus 0.5``), CPU
 seconds per simulated second of the service tree (with its planner processes) and of the
@@ -26,9 +26,9 @@ import numpy as np
 from benchmarks.proc import usage
 from control import load_robot
 from control.sim.plant import MujocoPlant
-from service.demo import _script
-from service.runner import SimRun, run_script
-from service.script import parse_script
+from service.stack.demo import _script
+from service.stack.runner import SimRun, run_script
+from service.stack.script import parse_script
 
 
 def _steps(minutes: float | None, robot_home: list[float]) -> list[dict[str, object]]:

@@ -35,9 +35,9 @@ import zenoh
 
 from benchmarks.proc import tree
 from control import load_robot
-from service.launch import LocalStack
 from service.network import make_config
 from service.protocol import decode
+from service.stack.launch import LocalStack
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)

@@ -85,3 +85,12 @@ def freeze_heap() -> None:
     setpoint lookahead (measured as one gap per motion in the drives' feedback)."""
     gc.collect()
     gc.freeze()
+
+
+def name_thread(name: bytes) -> None:
+    """Give the calling thread an OS-level name (``top -H``, /proc/PID/task/TID/comm), so
+    what diagnostics cost is visible apart from the control threads."""
+    try:
+        ctypes.CDLL("libc.so.6").prctl(15, name[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass

@@ -17,7 +17,7 @@ whatever the host, and every run gives the same numbers to the bit::
             assert abs(fb["true_position"][-1][1] - 0.1) < 1e-5
             robot.advance(0.2)                            # 0.2 s more of simulated time
 
-``robot`` is a :class:`service.runner.SimRun` with recording on: ``client`` (a
+``robot`` is a :class:`service.stack.runner.SimRun` with recording on: ``client`` (a
 :class:`service.client.Client`), ``t`` (simulated time), ``run_until(t)``,
 ``advance(dt)``, ``wait(motion_id)``, ``wait_event(name)``, ``events``, ``true_pose()``,
 ``drives()`` (time and feedback SHA-256), ``stream()`` (the setpoints the drives play)
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.runner import SimRun
+from service.stack.runner import SimRun
 
 
 class SimRobot(SimRun):

@@ -1,4 +1,4 @@
-"""The tests' stack: :class:`service.launch.LocalStack` (real processes on loopback), on
+"""The tests' stack: :class:`service.stack.launch.LocalStack` (real processes on loopback), on
 the simulated clock paced to real time unless a test asks for the wall clock.
 
 Paced lockstep keeps the wall-clock sleeps of these tests meaningful ("0.15 s into the
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from service.launch import LocalStack, free_port
+from service.stack.launch import LocalStack, free_port
 
 #: Wall seconds without a sign of the peer before it counts as dead, in these tests.
 SIM_TIMEOUT = "2"

@@ -23,8 +23,8 @@ import pytest
 from control import load_robot
 from control.errors import PrrsError
 from control.pose import matrix_from_rpy
-from service.diagnostics import quaternions_xyzw
-from service.recording import Recording, Series, in_batches, played
+from service.diagnostics.recording import Recording, Series, in_batches, played
+from service.diagnostics.writer import quaternions_xyzw
 from tests.service.stack import Stack
 
 ROBOT = load_robot()
@@ -126,7 +126,7 @@ def test_the_file_is_complete_and_holds_the_entity_tree_and_the_blueprint(
     """After SIGTERM the .rrd verifies; the scene, the slider series and the event log are
     there with their static parts, and the blueprint has the views it promises."""
     rerun_cli = Path(sys.executable).with_name("rerun")
-    # Written without a footer (service.diagnostics.open_recording: it cost the writer
+    # Written without a footer (service.diagnostics.writer.open_recording: it cost the writer
     # 40 MB per 10 min), so rerun verifies the chunks, not the manifest.
     verify = subprocess.run(
         [str(rerun_cli), "rrd", "verify", "--check-footers", "false", str(run.rrd)],
@@ -319,7 +319,7 @@ import numpy as np
 from control import load_robot
 from planner.plan import plan
 from planner.request import parse_request
-from service.diagnostics import Recorder, Sinks
+from service.diagnostics.recorder import Recorder, Sinks
 
 done = threading.Event()
 for sig in (signal.SIGINT, signal.SIGTERM):

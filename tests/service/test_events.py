@@ -13,8 +13,8 @@ from typing import Any
 import zenoh
 
 from control import load_robot
-from service.events import RECENT
 from service.network import make_config
+from service.node.events import RECENT
 from service.testing import sim_robot
 
 ROBOT = load_robot()

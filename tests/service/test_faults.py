@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from control import load_robot
-from service.launch import LocalStack
+from service.stack.launch import LocalStack
 from tests.service.stack import Stack
 
 ROBOT = load_robot()

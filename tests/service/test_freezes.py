@@ -1,6 +1,6 @@
 """RecentFreezes: the longest gap between wake-ups over the window, usual gaps ignored."""
 
-from service.freezes import RecentFreezes
+from service.node.freezes import RecentFreezes
 
 
 def test_the_longest_recent_gap_is_reported_and_forgotten_after_the_window() -> None:

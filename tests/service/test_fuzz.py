@@ -20,8 +20,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from control import load_robot
-from service.launch import LocalStack
 from service.protocol import ERROR_CODES
+from service.stack.launch import LocalStack
 
 ROBOT = load_robot()
 HOME = list(ROBOT.home.position)

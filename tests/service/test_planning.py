@@ -14,7 +14,7 @@ import pytest
 from control import PlanningFailedError, UnreachableError, load_robot
 from planner.request import parse_request
 from planner.trajectory import PlatformState
-from service.planning import PlannerProcess, admit, check_key
+from service.node.planning import PlannerProcess, admit, check_key
 
 ROBOT = load_robot()
 HOME = PlatformState.at_rest(ROBOT.home)

@@ -33,8 +33,8 @@ import zenoh
 from control import load_robot
 from control.errors import PlanningFailedError
 from service.client import Client, ServiceTimeoutError
-from service.launch import free_port
 from service.protocol import FaultActiveError, keys
+from service.stack.launch import free_port
 
 pytestmark = pytest.mark.skipif(
     shutil.which("openssl") is None,

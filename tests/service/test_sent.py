@@ -7,8 +7,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from service.sent import SentHistory
-from service.timeline import Samples
+from service.node.sent import SentHistory
+from service.node.timeline import Samples
 
 DT = 1e-3
 

@@ -17,8 +17,8 @@ import pytest
 
 from control import load_robot
 from control.errors import InvalidRequestError
-from service.runner import SimRun, run_script
-from service.script import parse_script
+from service.stack.runner import SimRun, run_script
+from service.stack.script import parse_script
 
 ROBOT = load_robot()
 HOME = list(ROBOT.home.position)

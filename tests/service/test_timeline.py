@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from control import Pose, PrrsError, load_robot
 from planner.ptp import plan_ptp, plan_stop
 from planner.trajectory import PlatformState
-from service.guard import Guard
-from service.timeline import Segment, Timeline
+from service.node.guard import Guard
+from service.node.timeline import Segment, Timeline
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from control.robot import Robot
-from service.timeline import Samples
+from service.node.timeline import Samples
 
 Array = NDArray[np.float64]
 

@@ -1,22 +1,22 @@
 """The motion service: a zenoh node that plans requests, streams slider setpoints to the
 drives, supervises what comes back and tells everyone what happens.
 
-This file wires the rooms together: :mod:`service.stream` (the timeline and the setpoints),
-:mod:`service.supervisor` (feedback, faults, how motions end, the state message),
-:mod:`service.handlers` (the answers to requests), sharing :mod:`service.context`.
+This file wires the rooms together: :mod:`service.node.stream` (the timeline and the setpoints),
+:mod:`service.node.supervisor` (feedback, faults, how motions end, the state message),
+:mod:`service.node.handlers` (the answers to requests), sharing :mod:`service.node.context`.
 
 Threads: zenoh's callback threads only enqueue queries and feedback, and never take the
 service's lock: a zenoh thread that waits (for a plan, or for the lock while the
 streaming thread publishes setpoints) holds up the network I/O of the setpoints too
 (measured: a put blocked 31 ms while the first feedback's callback waited for the lock);
 one thread per queryable answers its queries in order; plans are made in two child
-processes (:mod:`service.planning`: one for motions, one for checks), so the interpreter
+processes (:mod:`service.node.planning`: one for motions, one for checks), so the interpreter
 lock stays free for the streaming thread, which keeps the drives' setpoint buffer
 filled, publishes the state at ~50 Hz (10 Hz at rest), and runs the supervision (feedback
 timeout, following error, the last-line guard). The timeline and the mode are shared
 under one lock; requests that change the motion are serialized. Events are numbered,
-kept and published by a thread of their own (:mod:`service.events`); how a motion ended
-is told from the feedback (:mod:`service.outcomes`).
+kept and published by a thread of their own (:mod:`service.node.events`); how a motion ended
+is told from the feedback (:mod:`service.node.outcomes`).
 
 Two clocks (``ServiceConfig.clock``):
 
@@ -50,10 +50,12 @@ from control.robot import Robot
 from planner.ptp import plan_stop
 from planner.request import parse_request
 from planner.trajectory import PlatformState
-from service.context import NodeContext, Observer, ServiceConfig
-from service.events import EventLog
-from service.handlers import Commands
-from service.planning import PlannerProcess
+from service.node.context import NodeContext, Observer, ServiceConfig
+from service.node.events import EventLog
+from service.node.handlers import Commands
+from service.node.planning import PlannerProcess
+from service.node.stream import Stream
+from service.node.supervisor import Supervisor
 from service.protocol import (
     encode,
     encode_reply,
@@ -63,8 +65,6 @@ from service.protocol import (
     keys,
 )
 from service.realtime import realtime_thread
-from service.stream import Stream
-from service.supervisor import Supervisor
 
 log = logging.getLogger("prrs.service")
 

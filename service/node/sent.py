@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from service.timeline import Samples
+from service.node.timeline import Samples
 
 Array = NDArray[np.float64]
 

@@ -5,7 +5,7 @@ peer mode on loopback, with the service writing a rerun recording; runs the pape
 cases and a 6-D waypoint path through the client; prints a table (motion, duration, peak
 slider force, max following error, final pose error) and shuts everything down.
 
-On the simulated clock (the default) the demo hands out time itself (:mod:`service.runner`):
+On the simulated clock (the default) the demo hands out time itself (:mod:`service.stack.runner`):
 the same table on any machine, as fast as the machine goes. ``--clock wall`` shows the
 real-time stream instead.
 """
@@ -23,9 +23,9 @@ import numpy as np
 from control.pose import Pose
 from control.robot import Robot
 from control.screws import log_so3
-from service.launch import LocalStack
 from service.protocol import DEFAULT_ENDPOINT
-from service.runner import SimRun
+from service.stack.launch import LocalStack
+from service.stack.runner import SimRun
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from control.feedforward import slider_commands
 from control.paper_cases import paper_case
 from control.pose import rpy_from_matrix
 from control.robot import Robot
-from service.plots import plot_forces
+from service.diagnostics.plots import plot_forces
 
 Array = NDArray[np.float64]
 COLUMNS = (

@@ -6,7 +6,7 @@ the drives with a time budget of 0: nothing moves until the runner says "run unt
 feedback at T, so a request it sends next is handled at ``now = T`` exactly, on any host.
 That is what makes a run repeatable to the bit (``shared/notes/sim-clock.md``).
 
-:func:`run_script` plays a script (:mod:`service.script`) on it and reports each step's
+:func:`run_script` plays a script (:mod:`service.stack.script`) on it and reports each step's
 outcome; ``prrs run``, ``prrs demo`` and :mod:`service.testing` are built on the two.
 """
 
@@ -27,8 +27,8 @@ from control.errors import PrrsError
 from control.pose import Pose
 from control.robot import Robot
 from service.client import Client, ServiceTimeoutError
-from service.launch import LocalStack
-from service.script import Step
+from service.stack.launch import LocalStack
+from service.stack.script import Step
 
 #: Simulated time between looks for the end of a motion [s].
 END_POLL = 0.010
@@ -290,7 +290,7 @@ def _outcome(row: MotionRow, end: dict[str, Any], events: list[dict[str, Any]]) 
 
 
 def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
-    """Play ``steps`` on ``run`` (see :mod:`service.script`) and report every step."""
+    """Play ``steps`` on ``run`` (see :mod:`service.stack.script`) and report every step."""
     began = time.monotonic()
     rows: list[MotionRow] = []
     open_rows: dict[str, MotionRow] = {}  # motion id → its row, until it ends

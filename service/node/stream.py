@@ -21,12 +21,12 @@ import zenoh
 from control.kinematics import forward_kinematics
 from planner.ptp import plan_stop
 from planner.trajectory import PlatformState
-from service.context import NodeContext
-from service.freezes import RecentFreezes
-from service.guard import Guard
+from service.node.context import NodeContext
+from service.node.freezes import RecentFreezes
+from service.node.guard import Guard
+from service.node.sent import SentHistory
+from service.node.timeline import Samples, Segment, Timeline
 from service.protocol import encode_stream
-from service.sent import SentHistory
-from service.timeline import Samples, Segment, Timeline
 
 log = logging.getLogger("prrs.service")
 

@@ -1,7 +1,7 @@
 """The service's answers to requests: motion, check, stop, reset, status, events/recent,
 config (and config/read), travel.
 
-A motion is planned in a child process (:mod:`service.planning`) from the commanded state
+A motion is planned in a child process (:mod:`service.node.planning`) from the commanded state
 at the instant it will start, then spliced into the timeline; requests that change the
 motion are serialized. When it starts depends on the clock: on the wall clock a margin
 covers the planning time (twice the upper quartile of recent ptp plans), and a plan that
@@ -34,12 +34,12 @@ from control.workspace import travel_range
 from planner.request import MotionRequest, decode_json, parse_request
 from planner.soft_limits import AXES, SoftLimits
 from planner.trajectory import PlatformState, Trajectory
-from service.context import NodeContext
-from service.planning import PlannerProcess
+from service.node.context import NodeContext
+from service.node.planning import PlannerProcess
+from service.node.stream import Stream
+from service.node.supervisor import Supervisor
+from service.node.timeline import Segment, Timeline
 from service.protocol import FaultActiveError
-from service.stream import Stream
-from service.supervisor import Supervisor
-from service.timeline import Segment, Timeline
 
 #: A travel direction's elements (any scale: it is normalised) and its least norm.
 DIRECTION_RANGE = (-1e6, 1e6)
@@ -209,7 +209,7 @@ class Commands:
                     # Not before the timeline comes to rest (a motion may still run
                     # now that ends before idle_from). Later than the longest recent
                     # freeze: its first batch must reach the drives before it is due
-                    # (see service.freezes).
+                    # (see service.node.freezes).
                     lead = min(cfg.react + self.stream.freezes.longest(), cfg.lookahead)
                     soonest = ctx.now() + lead
                     rest_from = max((g.end + cfg.dt for g in tl.segments), default=soonest)

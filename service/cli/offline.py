@@ -1,60 +1,25 @@
-"""The ``prrs`` command line.
-
-JSON in and out is SI (m, rad). ``--mm`` and ``--deg`` change only what a person types and
-the tables printed for people; ``--json`` output stays SI whatever the flags.
-"""
+"""The offline commands of ``prrs``: the robot model and the planner, no service needed
+(robot, ik, fk, workspace, plan, paper-cases, inspect)."""
 
 from __future__ import annotations
 
-import signal
-import sys
+import argparse
+from typing import Any
 
+import numpy as np
 
-def _quit(signum: int, frame: object) -> None:
-    sys.exit(128 + signum)
-
-
-# A Ctrl-C or SIGTERM while the imports below run (about a second) ends the process quietly;
-# main() then turns both into KeyboardInterrupt, which unwinds and is caught there.
-signal.signal(signal.SIGINT, _quit)
-signal.signal(signal.SIGTERM, _quit)
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-from collections.abc import Sequence  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from control import (  # noqa: E402
+from control import (
     PrrsError,
     forward_kinematics,
     inverse_kinematics,
     load_robot,
     matrix_from_rpy,
 )
-from control.kinematics import IKResult, require_reachable  # noqa: E402
+from control.kinematics import IKResult, require_reachable
+from service.cli.arguments import add_robot, add_units, print_json, units
 
 
-def _add_units(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mm", action="store_true", help="lengths typed and shown in millimetres")
-    p.add_argument("--deg", action="store_true", help="angles typed and shown in degrees")
-
-
-def _add_robot(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", metavar="FILE", help="robot description (TOML); default: hit6")
-
-
-def _scale(args: argparse.Namespace) -> tuple[float, float]:
-    """(metres per typed length unit, radians per typed angle unit)."""
-    return (1e-3 if args.mm else 1.0), (np.pi / 180 if args.deg else 1.0)
-
-
-def _print_json(obj: Any) -> None:
-    print(json.dumps(obj, indent=2))
-
-
-def _ik_table(res: IKResult, length: float, angle: float) -> str:
+def ik_table(res: IKResult, length: float, angle: float) -> str:
     lu, au = ("mm" if length != 1 else "m"), ("deg" if angle != 1 else "rad")
     head = f"{'chain':>5} {'slider':>11} {'θ1':>10} " + " ".join(
         f"{'θ' + str(j):>9}" for j in range(2, 7)
@@ -81,7 +46,7 @@ def _ik_table(res: IKResult, length: float, angle: float) -> str:
 def cmd_robot(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     if args.json:
-        _print_json(robot.to_dict())
+        print_json(robot.to_dict())
         return 0
     d = robot.to_dict()
     print(f"robot {robot.name}: {robot.description}  ({robot.source})")
@@ -98,7 +63,7 @@ def cmd_robot(args: argparse.Namespace) -> int:
 
 def cmd_ik(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
-    length, angle = _scale(args)
+    length, angle = units(args)
     pos = np.array(args.position, dtype=float) * length
     rot = matrix_from_rpy(np.array(args.rpy, dtype=float) * angle)
     res = inverse_kinematics(robot, pos, rot)
@@ -108,7 +73,7 @@ def cmd_ik(args: argparse.Namespace) -> int:
     except PrrsError as exc:
         error = {"code": exc.code, "message": exc.message}
     if args.json:
-        _print_json(
+        print_json(
             {
                 "reachable": bool(res.reachable[0]),
                 "sliders": res.sliders[0].tolist(),
@@ -120,17 +85,17 @@ def cmd_ik(args: argparse.Namespace) -> int:
             }
         )
     else:
-        print(_ik_table(res, length, angle))
+        print(ik_table(res, length, angle))
     return 0 if error is None else 1
 
 
 def cmd_fk(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
-    length, angle = _scale(args)
+    length, angle = units(args)
     q = np.array(args.sliders, dtype=float) * length
     fk = forward_kinematics(robot, q)
     if args.json:
-        _print_json(
+        print_json(
             {
                 "position": fk.position.tolist(),
                 "rpy": fk.rpy.tolist(),
@@ -147,10 +112,10 @@ def cmd_fk(args: argparse.Namespace) -> int:
 
 def cmd_workspace(args: argparse.Namespace) -> int:
     from control.workspace import travel_range
-    from service.plots import plot_slices
+    from service.diagnostics.plots import plot_slices
 
     robot = load_robot(args.robot)
-    length, angle = _scale(args)
+    length, angle = units(args)
     if args.png:
         plot_slices(robot, args.png)
         print(f"wrote {args.png}")
@@ -161,7 +126,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
         rpy = np.array(args.rpy) * angle if args.rpy else np.array(robot.home.rpy)
         t = travel_range(robot, pos, matrix_from_rpy(rpy), args.direction)
         out = {"distance": t.distance, "limiting_chain": t.limiting_chain, "reason": t.reason}
-        _print_json(out) if args.json else print(f"travel {t.distance:.6f} ({t.reason})")
+        print_json(out) if args.json else print(f"travel {t.distance:.6f} ({t.reason})")
     return 0
 
 
@@ -187,7 +152,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if req.tag is not None:
         summary["tag"] = req.tag
     if args.json:
-        _print_json(summary)
+        print_json(summary)
     else:
         print(
             f"{traj.kind}: {traj.duration:.3f} s, {len(traj.t)} samples, "
@@ -199,7 +164,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_paper_cases(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from service.paper_cases import format_comparison, run_paper_cases
+    from service.diagnostics.paper_cases import format_comparison, run_paper_cases
 
     robot = load_robot(args.robot)
     results = run_paper_cases(robot, Path(args.out))
@@ -211,67 +176,31 @@ def cmd_paper_cases(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from service.demo import format_table, run_demo
-
-    robot = load_robot(args.robot)
-    x = np.array([*robot.home.position, *robot.home.rpy]) + [0.02, 0.10, 0.03, 0.05, -0.03, 0.08]
-    res = inverse_kinematics(robot, x[:3], matrix_from_rpy(x[3:]))
-    pos, rpy = np.round(x[:3] * 1e3, 3).tolist(), np.round(np.degrees(x[3:]), 3).tolist()
-    print(f"robot {robot.name} ({robot.source}); complete inverse kinematics of the pose")
-    print(f"  position {pos} mm, rpy {rpy}°")
-    print(_ik_table(res, 1e-3, np.pi / 180))
-    print()
-    out = Path(args.out)
-    run = run_demo(robot, out, clock=args.clock)
-    results = run.results
-    print()
-    print(format_table(results))
-    print(f"\n{run.clock} clock: {run.sim_time:.2f} s of service time in {run.wall_time:.2f} s "
-          f"of wall time ({run.speed:.2f} simulated seconds per wall second)")  # fmt: skip
-    rrd = out / "demo.rrd"
-    if rrd.exists():
-        print(f"\nrerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB); open it with "
-              f"`rerun {rrd}` or summarize it with `prrs inspect {rrd}`")  # fmt: skip
-    ok = len(results) == 5 and all(
-        r.ended == "motion_finished"
-        and r.final_position_error < 1e-4
-        and np.degrees(r.final_angle_error) < 0.01
-        for r in results
-    )
-    print("demo " + ("finished: every motion reached its target" if ok else "FAILED"))
-    return 0 if ok else 1
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="prrs", description="6-PRRS parallel robot motion control")
-    sub = ap.add_subparsers(dest="command", required=True)
-
+def add_offline_commands(sub: Any) -> None:
+    """Register the offline subcommands on the ``prrs`` parser."""
     p = sub.add_parser("robot", help="show the loaded robot description")
-    _add_robot(p)
+    add_robot(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_robot)
 
     p = sub.add_parser("ik", help="complete inverse kinematics of one pose")
-    _add_robot(p)
-    _add_units(p)
+    add_robot(p)
+    add_units(p)
     p.add_argument("--position", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--rpy", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("R", "P", "Y"))
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ik)
 
     p = sub.add_parser("fk", help="forward kinematics of six slider positions")
-    _add_robot(p)
-    _add_units(p)
+    add_robot(p)
+    add_units(p)
     p.add_argument("--sliders", nargs=6, type=float, required=True, metavar="S")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_fk)
 
     p = sub.add_parser("workspace", help="workspace slice picture and travel along a direction")
-    _add_robot(p)
-    _add_units(p)
+    add_robot(p)
+    add_units(p)
     p.add_argument("--png", metavar="FILE", help="write X-Y and Y-Z slices through home")
     p.add_argument("--position", nargs=3, type=float, metavar=("X", "Y", "Z"))
     p.add_argument("--rpy", nargs=3, type=float, metavar=("R", "P", "Y"))
@@ -282,63 +211,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_workspace)
 
     p = sub.add_parser("plan", help="plan a motion request offline (no robot moves)")
-    _add_robot(p)
+    add_robot(p)
     p.add_argument("request", metavar="REQUEST.json", help="a motion request body")
     p.add_argument("--csv", metavar="OUT.csv", help="write the 1 ms samples")
     p.add_argument("--json", action="store_true", help="print the summary or error as JSON")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("paper-cases", help="the paper's two cases: forces of both models")
-    _add_robot(p)
+    add_robot(p)
     p.add_argument("--out", default="paper_cases", metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_paper_cases)
 
-    from service.inspect import cmd_inspect
+    from service.diagnostics.inspect import cmd_inspect
 
     p = sub.add_parser("inspect", help="summary of a recording of `prrs serve --rerun-save`")
     p.add_argument("file", metavar="FILE.rrd")
     p.add_argument("--csv", metavar="ENTITY", help="write one series (t, values...) to stdout")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_inspect)
-
-    from service.commands import add_commands
-
-    add_commands(sub, _add_robot, _add_units)
-
-    p = sub.add_parser("demo", help="the main demo: service, simulated robot, client, rerun")
-    _add_robot(p)
-    p.add_argument("--out", default="demo_out", metavar="DIR", help="recording and logs")
-    p.add_argument("--clock", choices=("sim", "wall"), default="sim",
-                   help="sim (default): the drives own time, exact on any machine; wall: real "
-                   "time")  # fmt: skip
-    p.set_defaults(func=cmd_demo)
-    return ap
-
-
-def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    # SIGTERM unwinds like a Ctrl-C (the finally blocks close sessions, recorders and
-    # children) until a command that waits for a signal installs its own handlers; neither
-    # prints a traceback.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        return int(args.func(args))
-    except KeyboardInterrupt:
-        return 130
-    except (PrrsError, TimeoutError) as exc:
-        if not isinstance(exc, PrrsError):
-            exc = PrrsError(str(exc))
-        if getattr(args, "json", False):
-            _print_json({"ok": False, "error": exc.to_dict()})
-        else:
-            print(f"prrs: error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2 if exc.code == "invalid_request" else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from control.robot import Robot
-from service.events import EventLog
-from service.outcomes import GoalTolerance
+from service.node.events import EventLog
+from service.node.outcomes import GoalTolerance
 
 log = logging.getLogger("prrs.service")
 
@@ -31,7 +31,7 @@ class ServiceConfig:
     lookahead: float = 0.300
     refill: float = 0.100
     react: float = 0.010  # wall clock: a stop starts this soon after it is planned, a
-    # motion from rest this much later than the longest recent freeze (service.freezes)
+    # motion from rest this much later than the longest recent freeze (service.node.freezes)
     # (4 ms: with 50 clients' queries, 210 setpoints of 171 motions reached the drives
     # after their time)
     sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
@@ -47,7 +47,7 @@ class ServiceConfig:
     # would allow far less)
     following_error_limit: float = 0.005  # [m] on any slider: fault
     model: str = "complete"
-    clock: str = "wall"  # "wall" or "sim" (see service.node)
+    clock: str = "wall"  # "wall" or "sim" (see service.node.clock)
     sim_timeout: float = 5.0  # sim clock: wall seconds without a sign of the drives: fault
     goal: GoalTolerance = field(default_factory=GoalTolerance)
 

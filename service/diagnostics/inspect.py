@@ -2,9 +2,9 @@
 
 The summary (motions with their durations, peak feedforward force per slider, maximum
 following error, faults, stops, loop timing) is computed from the recording alone, read
-back by :mod:`service.recording`. ``--csv ENTITY`` writes one series as ``t, values...``;
-for the commanded series (:data:`service.diagnostics.COMMANDED`) that is what the drives
-played, the superseded samples left out.
+back by :mod:`service.diagnostics.recording`. ``--csv ENTITY`` writes one series as
+``t, values...``; for the commanded series (:data:`service.diagnostics.schema.COMMANDED`)
+that is what the drives played, the superseded samples left out.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from control.errors import InvalidRequestError
-from service.diagnostics import COMMANDED
-from service.recording import Recording, Series, in_batches, played
+from service.diagnostics.recording import Recording, Series, in_batches, played
+from service.diagnostics.schema import COMMANDED
 
 
 def open_recording(path: str | Path) -> Recording:

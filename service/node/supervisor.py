@@ -4,7 +4,7 @@ Every feedback sample is checked against the command interpolated at its time (f
 error), for NaN, and for drives that brake by themselves; feedback that stops coming is
 a fault too. A fault latches, is told as an event and stops the robot (jerk-limited);
 motion is refused until reset. How each motion ended is decided here from the feedback
-(:mod:`service.outcomes`), and so is the state message.
+(:mod:`service.node.outcomes`), and so is the state message.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import numpy as np
 
 from control.errors import PlanningFailedError, PrrsError
 from control.kinematics import forward_kinematics
-from service.context import NodeContext
-from service.outcomes import GoalMonitor
+from service.node.context import NodeContext
+from service.node.outcomes import GoalMonitor
+from service.node.stream import Stream
+from service.node.timeline import Segment
 from service.protocol import decode, feedback_frame, pose_dict
-from service.stream import Stream
-from service.timeline import Segment
 
 log = logging.getLogger("prrs.service")
 

@@ -1,0 +1,280 @@
+"""The process commands of ``prrs``: the motion service (``serve``), the simulated drives
+(``sim``), a zenoh router (``router``), a script headless on the simulated clock (``run``)
+and the demo (``demo``). Each runs until it is done or stopped: Ctrl-C and SIGTERM end it
+cleanly."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import zenoh
+
+from control import inverse_kinematics, load_robot, matrix_from_rpy
+from service.cli.arguments import (
+    add_clock,
+    add_networked,
+    add_plant_args,
+    add_robot,
+    plant_argv,
+)
+from service.cli.offline import ik_table
+from service.network import config_from_args, open_session
+from service.realtime import freeze_heap, set_nice
+
+if TYPE_CHECKING:
+    from control.plant import PlantConfig
+
+log = logging.getLogger("prrs.router")
+
+
+def _wait_for_signal() -> None:
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    while not done.is_set():
+        done.wait(0.5)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from service.node import MotionService, ServiceConfig
+    from service.node.outcomes import GoalTolerance
+
+    set_nice(-15)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    robot = load_robot(args.robot)
+    recorder = None
+    if args.rerun_save or args.rerun_connect or args.rerun_spawn:
+        from service.diagnostics.recorder import recorder_from_args
+
+        recorder = recorder_from_args(
+            save=args.rerun_save,
+            connect=args.rerun_connect,
+            spawn=args.rerun_spawn,
+            robot_file=args.robot,
+            name=f"prrs serve {args.robot_id}",
+        )
+    observers: list[Callable[[str, dict[str, Any]], None]] = [] if recorder is None else [recorder]
+    try:
+        with open_session(config_from_args(args, "service")) as session:
+            cfg = ServiceConfig(
+                feedback_timeout=args.feedback_timeout,
+                following_error_limit=args.following_error_limit,
+                clock=args.clock,
+                sim_timeout=args.sim_timeout,
+                goal=GoalTolerance(position=args.goal_tolerance, time=args.goal_time),
+            )
+            svc = MotionService(robot, session, args.robot_id, cfg, observers=observers)
+            if recorder is not None:  # time 0 of the recording is now on the service clock
+                recorder.set_clock(svc.now)
+            freeze_heap()
+            svc.start()
+            if recorder is not None:  # queued from the first message on; its writer
+                recorder.start()  # process starts once the stream runs (see diagnostics)
+            print(f"prrs service for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
+            _wait_for_signal()
+            svc.close()
+    finally:
+        if recorder is not None:  # after the service: writes all it saw, completes the file
+            recorder.close()
+    return 0
+
+
+def _disturbance(wrench: list[float] | None, after: float, clock: str) -> Any:
+    """A constant wrench on the platform, switched on ``after`` seconds from the start."""
+    if not wrench:
+        return None
+    origin = 0.0 if clock == "sim" else time.monotonic()  # sim time starts at 0
+    w, zero, t_on = np.asarray(wrench, dtype=float), np.zeros(6), origin + after
+    return lambda t: w if t >= t_on else zero
+
+
+def plant_config_from_args(args: argparse.Namespace) -> PlantConfig:
+    """The plant of ``prrs sim`` / ``prrs run`` from the flags of :func:`add_plant_args`."""
+    from control.plant import Friction, Payload, PlantConfig
+
+    return PlantConfig(
+        mass_scale=args.mass_scale,
+        payload=Payload(args.payload, tuple(args.payload_offset)) if args.payload else None,
+        friction=Friction(*args.friction),
+        noise_q=args.noise[0],
+        noise_qd=args.noise[1],
+        force_limit=args.force_limit,
+        disturbance=_disturbance(args.disturbance, args.disturbance_after, args.clock),
+        seed=args.seed,
+    )
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from service.drives.lockstep import LockstepConfig, LockstepDrives
+    from service.drives.wall_clock import SimConfig, SimulatedDrives
+
+    set_nice(-15)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    robot = load_robot(args.robot)
+    plant = plant_config_from_args(args)
+    with open_session(config_from_args(args, "client")) as session:
+        sim: SimulatedDrives | LockstepDrives
+        if args.clock == "sim":
+            lcfg = LockstepConfig(sim_timeout=args.sim_timeout, until=args.until, pace=args.pace)
+            sim = LockstepDrives(robot, session, args.robot_id, lcfg, plant)
+        else:
+            scfg = SimConfig(watchdog_timeout=args.watchdog)
+            sim = SimulatedDrives(robot, session, args.robot_id, scfg, plant)
+        freeze_heap()
+        sim.start()
+        print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
+        _wait_for_signal()
+        sim.close()
+    return 0
+
+
+def router_config(args: argparse.Namespace) -> zenoh.Config:
+    """The config from ``--zenoh-config`` / ``--listen`` / ``--connect``, always in router
+    mode: a file written for clients must not silently turn this process into one."""
+    conf = config_from_args(args, "service")
+    conf.insert_json5("mode", json.dumps("router"))
+    return conf
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    """Run a zenoh router until SIGINT or SIGTERM."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    # zenoh's own log, filtered by RUST_LOG (default: warnings). The clients see only a
+    # timeout, so this log is where a refusal is explained: refused certificates at WARN,
+    # failed logins at DEBUG (zenoh_transport::unicast::establishment), denied messages at
+    # TRACE (zenoh::net::routing::interceptor::access_control); see deploy/README.md.
+    zenoh.init_log_from_env_or("warn")
+    conf = router_config(args)
+    acl = json.loads(conf.get_json("access_control"))
+    if not acl.get("enabled"):
+        # Allowed (a plain relay between sites is useful) but worth a line in the log:
+        # without access control anyone who can connect may move the robot.
+        log.warning("access control is disabled: every connected client may send motions")
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    with open_session(conf) as session:
+        endpoints = json.loads(conf.get_json("listen/endpoints"))
+        print(f"zenoh router {session.zid()} listening on {endpoints}", flush=True)
+        while not done.is_set():
+            done.wait(0.5)
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``prrs run SCRIPT.json``: the script headless on the simulated clock."""
+    import tempfile
+
+    from service.stack.runner import SimRun, format_report, run_script
+    from service.stack.script import load_script
+
+    steps = load_script(args.script)  # a bad script: exit 2 before anything starts
+    robot = load_robot(args.robot)
+    tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
+    serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
+    try:
+        with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args),
+                    serve_args=serve) as run:  # fmt: skip
+            report = run_script(run, steps, robot)
+    except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback
+        print("prrs run: interrupted; every process it started is stopped", file=sys.stderr)
+        return 130
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(format_report(report))
+        print(f"logs in {tmp}")
+    return 0 if report.ok else 1
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from service.stack.demo import format_table, run_demo
+
+    robot = load_robot(args.robot)
+    x = np.array([*robot.home.position, *robot.home.rpy]) + [0.02, 0.10, 0.03, 0.05, -0.03, 0.08]
+    res = inverse_kinematics(robot, x[:3], matrix_from_rpy(x[3:]))
+    pos, rpy = np.round(x[:3] * 1e3, 3).tolist(), np.round(np.degrees(x[3:]), 3).tolist()
+    print(f"robot {robot.name} ({robot.source}); complete inverse kinematics of the pose")
+    print(f"  position {pos} mm, rpy {rpy}°")
+    print(ik_table(res, 1e-3, np.pi / 180))
+    print()
+    out = Path(args.out)
+    run = run_demo(robot, out, clock=args.clock)
+    results = run.results
+    print()
+    print(format_table(results))
+    print(f"\n{run.clock} clock: {run.sim_time:.2f} s of service time in {run.wall_time:.2f} s "
+          f"of wall time ({run.speed:.2f} simulated seconds per wall second)")  # fmt: skip
+    rrd = out / "demo.rrd"
+    if rrd.exists():
+        print(f"\nrerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB); open it with "
+              f"`rerun {rrd}` or summarize it with `prrs inspect {rrd}`")  # fmt: skip
+    ok = len(results) == 5 and all(
+        r.ended == "motion_finished"
+        and r.final_position_error < 1e-4
+        and np.degrees(r.final_angle_error) < 0.01
+        for r in results
+    )
+    print("demo " + ("finished: every motion reached its target" if ok else "FAILED"))
+    return 0 if ok else 1
+
+
+def add_process_commands(sub: Any) -> None:
+    """Register the process subcommands on the ``prrs`` parser."""
+    p = add_networked(sub, "serve", "run the motion service", cmd_serve)
+    add_robot(p)
+    add_clock(p, default="wall")
+    p.add_argument("--goal-tolerance", type=float, default=50e-6, metavar="M",
+                   help="a motion is finished once every slider is this close to its final "
+                   "setpoint, at rest [m]")  # fmt: skip
+    p.add_argument("--goal-time", type=float, default=0.5, metavar="S",
+                   help="...within this long after the commanded end, else motion_failed "
+                   "[s]")  # fmt: skip
+    p.add_argument("--following-error-limit", type=float, default=0.005, metavar="M",
+                   help="fault when any slider's following error exceeds this [m]")  # fmt: skip
+    p.add_argument("--feedback-timeout", type=float, default=0.25, metavar="S",
+                   help="fault when the drives' feedback is older than this [s]")  # fmt: skip
+    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record diagnostics to a file")
+    p.add_argument("--rerun-connect", metavar="URL",
+                   help="stream diagnostics to a viewer: rerun+http://HOST:9876/proxy")  # fmt: skip
+    p.add_argument("--rerun-spawn", action="store_true",
+                   help="start a rerun viewer and stream to it (needs a display)")  # fmt: skip
+    p = add_networked(sub, "sim", "run the MuJoCo plant as simulated drives", cmd_sim)
+    add_robot(p)
+    add_clock(p, default="wall")
+    p.add_argument("--until", type=float, metavar="T",
+                   help="sim clock: start with a time budget of T seconds (a runner raises it "
+                   "through {ns}/sim/run); default: run freely")  # fmt: skip
+    p.add_argument("--pace", type=float, default=0.0, metavar="X",
+                   help="sim clock: at most X simulated seconds per wall second (1: real "
+                   "time); 0: as fast as possible")  # fmt: skip
+    add_plant_args(p)
+    p = sub.add_parser("run", help="run a script headless on the simulated clock")
+    add_robot(p)
+    p.add_argument("script", metavar="SCRIPT.json", help='{"steps": [STEP, ...]} (see README)')
+    p.add_argument("--json", action="store_true", help="the report as JSON")
+    p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run's diagnostics")
+    p.set_defaults(func=cmd_run, clock="sim")
+    add_plant_args(p)
+    add_networked(
+        sub, "router", "a zenoh router (TLS, authentication, access control: deploy/)", cmd_router
+    )
+    p = sub.add_parser("demo", help="the main demo: service, simulated robot, client, rerun")
+    add_robot(p)
+    p.add_argument("--out", default="demo_out", metavar="DIR", help="recording and logs")
+    p.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim (default): the drives own time, exact on any machine; wall: real "
+                   "time")  # fmt: skip
+    p.set_defaults(func=cmd_demo)
