@@ -33,6 +33,11 @@ from service.realtime import freeze_heap, set_nice
 
 if TYPE_CHECKING:
     from control.plant import PlantConfig
+    from control.robot import Robot
+    from service.drives.lockstep import LockstepDrives
+    from service.drives.wall_clock import SimulatedDrives
+
+    Drives = SimulatedDrives | LockstepDrives
 
 log = logging.getLogger("prrs.router")
 
@@ -89,17 +94,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _disturbance(wrench: list[float] | None, after: float, clock: str) -> Any:
-    """A constant wrench on the platform, switched on ``after`` seconds from the start."""
+def _disturbance(wrench: list[float] | None, after: float, origin: float) -> Any:
+    """A constant wrench on the platform, switched on ``after`` seconds from ``origin``
+    (the drives' clock at their start)."""
     if not wrench:
         return None
-    origin = 0.0 if clock == "sim" else time.monotonic()  # sim time starts at 0
     w, zero, t_on = np.asarray(wrench, dtype=float), np.zeros(6), origin + after
     return lambda t: w if t >= t_on else zero
 
 
-def plant_config_from_args(args: argparse.Namespace) -> PlantConfig:
-    """The plant of ``prrs sim`` / ``prrs run`` from the flags of :func:`add_plant_args`."""
+def plant_config_from_args(args: argparse.Namespace, origin: float) -> PlantConfig:
+    """The plant of ``prrs sim`` from the flags of :func:`add_plant_args`; ``origin``: the
+    drives' clock when they start [s]."""
     from control.plant import Friction, Payload, PlantConfig
 
     return PlantConfig(
@@ -109,27 +115,40 @@ def plant_config_from_args(args: argparse.Namespace) -> PlantConfig:
         noise_q=args.noise[0],
         noise_qd=args.noise[1],
         force_limit=args.force_limit,
-        disturbance=_disturbance(args.disturbance, args.disturbance_after, args.clock),
+        disturbance=_disturbance(args.disturbance, args.disturbance_after, origin),
         seed=args.seed,
     )
 
 
-def cmd_sim(args: argparse.Namespace) -> int:
-    from service.drives.lockstep import LockstepConfig, LockstepDrives
+def _real_time_drives(args: argparse.Namespace, robot: Robot, session: zenoh.Session) -> Drives:
     from service.drives.wall_clock import SimConfig, SimulatedDrives
 
+    plant = plant_config_from_args(args, origin=time.monotonic())
+    cfg = SimConfig(watchdog_timeout=args.watchdog)
+    return SimulatedDrives(robot, session, args.robot_id, cfg, plant)
+
+
+def _lockstep_drives(args: argparse.Namespace, robot: Robot, session: zenoh.Session) -> Drives:
+    from service.drives.lockstep import LockstepConfig, LockstepDrives
+
+    plant = plant_config_from_args(args, origin=0.0)  # simulated time starts at 0
+    cfg = LockstepConfig(sim_timeout=args.sim_timeout, until=args.until, pace=args.pace)
+    return LockstepDrives(robot, session, args.robot_id, cfg, plant)
+
+
+#: The simulated drives by the clock they run on (``prrs sim --clock``).
+DRIVES: dict[str, Callable[[argparse.Namespace, Robot, zenoh.Session], Drives]] = {
+    "wall": _real_time_drives,
+    "sim": _lockstep_drives,
+}
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
     set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     robot = load_robot(args.robot)
-    plant = plant_config_from_args(args)
     with open_session(config_from_args(args, "client")) as session:
-        sim: SimulatedDrives | LockstepDrives
-        if args.clock == "sim":
-            lcfg = LockstepConfig(sim_timeout=args.sim_timeout, until=args.until, pace=args.pace)
-            sim = LockstepDrives(robot, session, args.robot_id, lcfg, plant)
-        else:
-            scfg = SimConfig(watchdog_timeout=args.watchdog)
-            sim = SimulatedDrives(robot, session, args.robot_id, scfg, plant)
+        sim = DRIVES[args.clock](args, robot, session)
         freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)

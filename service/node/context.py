@@ -5,14 +5,16 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from control.robot import Robot
 from service.node.events import EventLog
 from service.node.outcomes import GoalTolerance
+
+if TYPE_CHECKING:
+    from service.node.clock import Clock
 
 log = logging.getLogger("prrs.service")
 
@@ -57,17 +59,20 @@ class NodeContext:
     stream's and the supervisor's state are guarded by :attr:`lock` (reentrant)."""
 
     def __init__(
-        self, robot: Robot, cfg: ServiceConfig, events: EventLog, observers: list[Observer]
+        self,
+        robot: Robot,
+        cfg: ServiceConfig,
+        clock: Clock,
+        events: EventLog,
+        observers: list[Observer],
     ) -> None:
-        self.robot, self.cfg, self.events, self.observers = robot, cfg, events, observers
+        self.robot, self.cfg, self.clock = robot, cfg, clock
+        self.events, self.observers = events, observers
         self.lock = threading.RLock()
-        self.sim = cfg.clock == "sim"
-        self.sim_now = 0.0  # sim clock: the time of the latest feedback processed
 
     def now(self) -> float:
-        """The service clock [s]: CLOCK_MONOTONIC, shared by the processes of one host, or
-        on the sim clock the time of the latest feedback processed."""
-        return self.sim_now if self.sim else time.monotonic()
+        """The service clock [s] (see :mod:`service.node.clock`)."""
+        return self.clock.now()
 
     def emit(self, event: str, motion_id: str | None, **detail: Any) -> None:
         msg = {"t": self.now(), "event": event, "motion_id": motion_id, "detail": detail}

@@ -1,12 +1,10 @@
 """The service's answers to requests: motion, check, stop, reset, status, events/recent,
 config (and config/read), travel.
 
-A motion is planned in a child process (:mod:`service.node.planning`) from the commanded state
-at the instant it will start, then spliced into the timeline; requests that change the
-motion are serialized. When it starts depends on the clock: on the wall clock a margin
-covers the planning time (twice the upper quartile of recent ptp plans), and a plan that
-is late anyway is retried further ahead; on the simulated clock the stream waits for the
-plan, so the motion starts right after the setpoints already sent.
+A motion is planned in a child process (:mod:`service.node.planning`) from the commanded
+state at the instant it will start, then spliced into the timeline; requests that change
+the motion are serialized. When it starts is the clock's to say
+(:meth:`service.node.clock.Clock.schedule_motion`).
 
 Soft limits (``{ns}/config``) are the service's setting; each motion and check request
 carries them to the planner process (:attr:`planner.request.MotionRequest.soft_limits`),
@@ -18,10 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-import time
 import uuid
-from collections import deque
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -45,10 +40,6 @@ from service.protocol import FaultActiveError
 DIRECTION_RANGE = (-1e6, 1e6)
 MIN_DIRECTION_NORM = 1e-9
 
-Planned = tuple[str, float, Trajectory]  # motion id, start, plan
-#: Told under the splice's lock: the motion id, start and plan, and what it replaced.
-Announce = Callable[[str, float, Trajectory, list[Segment]], None]
-
 
 class Commands:
     """One method per queryable, each ``(body) -> reply`` (see the module docstring)."""
@@ -64,12 +55,6 @@ class Commands:
         self.ctx, self.stream, self.supervisor = ctx, stream, supervisor
         self._planner, self._checker = planner, checker
         self._command_lock = threading.Lock()
-        # Recent ptp planning times [s] (wall clock): a replacement starts twice their
-        # upper quartile after its request, so that it is ready before its first sample is
-        # due. Not the slowest: one plan caught in a host freeze (~0.3 s) made every
-        # retarget after it start 0.6 s late. Paths start from rest only, as soon as they
-        # are planned, and do not count.
-        self._plan_times: deque[float] = deque(maxlen=20)
         self.soft_limits: SoftLimits | None = None  # set through {ns}/config
 
     def handlers(self) -> dict[str, Any]:
@@ -124,102 +109,46 @@ class Commands:
         return out
 
     def motion(self, body: bytes) -> dict[str, Any]:
-        ctx = self.ctx
+        ctx, stream = self.ctx, self.stream
         req = self._parse(body)  # invalid_request, fault or not
         request = req.to_dict(poses=False)  # a trajectory's poses stay out of the events
 
-        def announce(
-            motion_id: str, t_start: float, traj: Trajectory, replaced: list[Segment]
-        ) -> None:
-            # Under the lock of the splice: the streaming thread cannot tell of this motion's
-            # end (a short one ends within a frame) before its start is told (measured: a
-            # motion_finished that came before its motion_started).
-            self.supervisor.replaced(replaced, motion_id, t_start)
-            summary = traj.summary()
-            ctx.emit("motion_started", motion_id, request=request, starts_at=t_start, **summary)
-            ctx.observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
-
         with self._command_lock:
             tl = self._require_ready()
-            plan_here = self._plan_on_sim_clock if ctx.sim else self._plan_on_wall_clock
-            motion_id, t_start, traj = plan_here(req, tl, announce)
-        self.stream.send(ctx.now())  # the new samples go out now, not at the next tick
+            epoch = stream.epoch
+
+            def plan(t_start: float) -> Trajectory:
+                return self._planner.plan(req, self._start_state(req, t_start, tl))
+
+            def still_wanted() -> None:
+                if stream.epoch != epoch:
+                    raise PlanningFailedError(
+                        "a stop arrived while this motion was being planned; not started"
+                    )
+                self._require_ready()
+
+            def commit(t_start: float, traj: Trajectory) -> str:
+                motion_id = uuid.uuid4().hex[:12]
+                replaced = stream.splice([Segment(traj, t_start, motion_id)])
+                # Under the lock of the splice: the streaming thread cannot tell of this
+                # motion's end (a short one ends within a frame) before its start is told
+                # (measured: a motion_finished that came before its motion_started).
+                self.supervisor.replaced(replaced, motion_id, t_start)
+                summary = traj.summary()
+                ctx.emit("motion_started", motion_id, request=request, starts_at=t_start,
+                         **summary)  # fmt: skip
+                ctx.observe("plan", {"motion_id": motion_id, "start": t_start, "trajectory": traj})
+                return motion_id
+
+            motion_id, t_start, traj = ctx.clock.schedule_motion(
+                stream, tl, plan, still_wanted, commit, ptp=req.kind == "ptp"
+            )
+        stream.send(ctx.now())  # the new samples go out now, not at the next tick
         summary = traj.summary()
         out = {"ok": True, "motion_id": motion_id, "starts_at": t_start, **summary}
         if req.tag is not None:
             out["tag"] = req.tag
         return out
-
-    def _not_stopped(self, epoch: int) -> None:
-        if self.stream.epoch != epoch:
-            raise PlanningFailedError(
-                "a stop arrived while this motion was being planned; not started"
-            )
-
-    def _plan_on_sim_clock(self, req: MotionRequest, tl: Timeline, announce: Announce) -> Planned:
-        """Plan with the stream held: the drives stop where the setpoints sent so far end,
-        so the motion can start right after them, however long the plan takes."""
-        ctx, stream = self.ctx, self.stream
-        with ctx.lock:
-            stream.held += 1
-            epoch = stream.epoch
-            t_start = tl.grid(
-                max(ctx.now() + ctx.cfg.splice_margin, stream.sent_until + ctx.cfg.dt)
-            )
-        try:
-            traj = self._planner.plan(req, self._start_state(req, t_start, tl))
-            with ctx.lock:
-                self._not_stopped(epoch)
-                self._require_ready()
-                motion_id = uuid.uuid4().hex[:12]
-                replaced = stream.splice([Segment(traj, t_start, motion_id)])
-                announce(motion_id, t_start, traj, replaced)
-        finally:
-            with ctx.lock:
-                stream.held -= 1
-                # Whatever came of the plan, the stream goes on: the drives wait for it
-                # (a stop spliced meanwhile, e.g. a fault's, could not be sent while held).
-                stream.send(ctx.now())
-        return motion_id, t_start, traj
-
-    def _plan_on_wall_clock(self, req: MotionRequest, tl: Timeline, announce: Announce) -> Planned:
-        ctx, cfg = self.ctx, self.ctx.cfg
-        epoch = self.stream.epoch
-        for attempt in range(4):  # a late plan is retried, each time further ahead
-            typical = float(np.percentile(self._plan_times, 75)) if self._plan_times else 0.0
-            margin = max(cfg.retarget_margin, 2.0 * typical)
-            t_start = tl.grid(ctx.now() + margin * (1 + attempt))
-            began = time.perf_counter()
-            with ctx.lock:  # holding still, with nothing else planned after?
-                resting = tl.segment_at(t_start) is None and not [
-                    s for s in tl.segments if s.start > t_start
-                ]
-            idle_from = t_start if resting else None
-            traj = self._planner.plan(req, self._start_state(req, t_start, tl))
-            took = time.perf_counter() - began
-            if req.kind == "ptp":  # retargets of a moving robot are ptp moves
-                self._plan_times.append(took)
-            with ctx.lock:
-                self._not_stopped(epoch)
-                self._require_ready()
-                if idle_from is not None and tl.segment_at(idle_from) is None:
-                    # From rest the plan does not depend on when it starts: start it
-                    # as soon as possible after planning, however long that took (the
-                    # first samples go out at once, well before they are due).
-                    # Not before the timeline comes to rest (a motion may still run
-                    # now that ends before idle_from). Later than the longest recent
-                    # freeze: its first batch must reach the drives before it is due
-                    # (see service.node.freezes).
-                    lead = min(cfg.react + self.stream.freezes.longest(), cfg.lookahead)
-                    soonest = ctx.now() + lead
-                    rest_from = max((g.end + cfg.dt for g in tl.segments), default=soonest)
-                    t_start = tl.grid(max(soonest, rest_from))
-                if ctx.now() < t_start - cfg.dt:
-                    motion_id = uuid.uuid4().hex[:12]
-                    replaced = self.stream.splice([Segment(traj, t_start, motion_id)])
-                    announce(motion_id, t_start, traj, replaced)
-                    return motion_id, t_start, traj
-        raise PlanningFailedError("planning missed its deadline four times")
 
     # ---- stop, reset, status, events -------------------------------------------------
 

@@ -1,12 +1,11 @@
 """The commanded side of the service: the timeline, what was sent of it, and sending.
 
 Setpoints go out up to the lookahead ahead of now, in batches, each sample through the
-last-line guard. On the wall clock the lookahead keeps the drives' buffer full across a
-host freeze; a splice that starts inside what was already sent rewinds the stream, and
-the drives replace those samples from the batch's first timestamp on, so a stop takes
-effect when it arrives, not when the buffer ends. On the simulated clock the lookahead is
-short, and nothing is sent while a request is being planned (:attr:`held`), so time waits
-for the plan.
+last-line guard; how far ahead, and when sending waits, is the clock's
+(:meth:`~service.node.clock.Clock.buffer`, :meth:`~service.node.clock.Clock.may_send`).
+A splice that starts inside what was already sent rewinds the stream, and the drives
+replace those samples from the batch's first timestamp on, so a stop takes effect when it
+arrives, not when the buffer ends.
 """
 
 from __future__ import annotations
@@ -20,9 +19,8 @@ import zenoh
 
 from control.kinematics import forward_kinematics
 from planner.ptp import plan_stop
-from planner.trajectory import PlatformState
+from planner.trajectory import PlatformState, Trajectory
 from service.node.context import NodeContext
-from service.node.freezes import RecentFreezes
 from service.node.guard import Guard
 from service.node.sent import SentHistory
 from service.node.timeline import Samples, Segment, Timeline
@@ -40,10 +38,7 @@ class Stream:
         self.guard = Guard(ctx.robot, ctx.cfg.dt)
         self.sent = SentHistory(ctx.cfg.dt)  # for following error and rewinds
         self.sent_until = 0.0
-        self.held = 0  # sim clock: requests being planned; nothing more is sent
         self.epoch = 0  # counts stops: a motion planned across a stop is not started
-        #: Wall clock: a motion from rest starts later than the longest recent freeze.
-        self.freezes = RecentFreezes()
         self._seq = 0
         #: Sent as ``"brake": true`` on every batch: the drives stand on their brakes
         #: (set when a fault stop has ended, cleared by reset).
@@ -78,18 +73,12 @@ class Stream:
 
     def send(self, now: float) -> None:
         """Send the setpoints due up to ``now`` + lookahead that have not gone out yet."""
-        ctx, cfg = self.ctx, self.ctx.cfg
+        ctx, clock = self.ctx, self.ctx.clock
         with ctx.lock:  # the timeline too: a reset may replace it (see hold_here)
             tl = self.timeline
             assert tl is not None
-            ahead = cfg.sim_lookahead if ctx.sim else cfg.lookahead
-            refill = ahead / 2 if ctx.sim else cfg.refill
-            if not ctx.sim and not tl.segments:
-                # Holding still with nothing planned: the buffer never holds less than the
-                # lookahead, refilled in messages twice as long (half the refills: each
-                # costs ~0.5 ms here, a tenth of the service's CPU at idle).
-                ahead, refill = ahead + refill, 2 * refill
-            if (ctx.sim and self.held) or self.sent_until > now + ahead - refill:
+            ahead, refill = clock.buffer(planned=bool(tl.segments))
+            if not clock.may_send() or self.sent_until > now + ahead - refill:
                 return  # planning (time waits), or enough sent: refill in batches
             if not self.sent:  # nothing sent since a hold began: start on time
                 self.sent_until = max(self.sent_until, tl.grid(now))
@@ -139,7 +128,8 @@ class Stream:
 
     def splice_stop(self) -> tuple[Segment, list[Segment]] | None:
         """Plan a jerk-limited stop and splice it as soon as it can start; returns it and
-        the segments it replaced, or None when no attempt was in time (wall clock).
+        the segments it replaced, or None when no attempt was in time (the clock decides
+        when it can start: :meth:`~service.node.clock.Clock.schedule_stop`).
 
         Takes only the timeline lock, never a command lock: a stop must not wait for a
         motion being planned (that motion sees the epoch change and is not started)."""
@@ -148,22 +138,16 @@ class Stream:
         assert tl is not None
         with ctx.lock:
             self.epoch += 1
-            if ctx.sim:  # time waits for the plan: start right after what was sent
-                t_start = tl.grid(max(ctx.now(), self.sent_until) + cfg.dt)
-                stop = plan_stop(robot, tl.state_at(t_start), dt=cfg.dt, model=cfg.model)
-                segment = Segment(stop, t_start, None)
-                replaced = self.splice([segment])
-                self.send(ctx.now())
-                return segment, replaced
-        for attempt in range(6):  # each retry allows twice the time
-            t_start = tl.grid(ctx.now() + cfg.react * 2**attempt)
+
+        def plan(t_start: float) -> Trajectory:
             with ctx.lock:
                 state = tl.state_at(t_start)
-            stop = plan_stop(robot, state, dt=cfg.dt, model=cfg.model)
-            with ctx.lock:
-                if ctx.now() < t_start - cfg.dt:
-                    segment = Segment(stop, t_start, None)
-                    replaced = self.splice([segment])
-                    self.send(ctx.now())
-                    return segment, replaced
-        return None
+            return plan_stop(robot, state, dt=cfg.dt, model=cfg.model)
+
+        def commit(t_start: float, stop: Trajectory) -> tuple[Segment, list[Segment]]:
+            segment = Segment(stop, t_start, None)
+            replaced = self.splice([segment])
+            self.send(ctx.now())
+            return segment, replaced
+
+        return ctx.clock.schedule_stop(self, tl, plan, commit)

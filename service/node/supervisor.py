@@ -10,7 +10,6 @@ motion is refused until reset. How each motion ended is decided here from the fe
 from __future__ import annotations
 
 import logging
-import time
 from typing import Any
 
 import numpy as np
@@ -37,7 +36,6 @@ class Supervisor:
         self.goals = GoalMonitor(ctx.robot, ctx.cfg.goal)
         # (t, q, q̇, service time when it came) of the latest feedback
         self.feedback: tuple[float, np.ndarray, np.ndarray, float] | None = None
-        self.heard = time.monotonic()  # sim clock: wall time of the drives' latest message
         self.drives_braked = False  # as the drives last reported (trip on the edge only)
         # A fault found off the streaming thread, tripped (stop planned) on it:
         self._pending: tuple[str, str, dict[str, Any]] | None = None
@@ -115,12 +113,8 @@ class Supervisor:
             i = j
 
     def missing(self) -> bool:
-        """Is the drives' feedback (on the sim clock: any sign of them) missing?"""
-        cfg = self.ctx.cfg
-        if self.ctx.sim:
-            return time.monotonic() - self.heard > cfg.sim_timeout
-        fb = self.feedback
-        return fb is None or self.ctx.now() - fb[3] > cfg.feedback_timeout
+        """Is the drives' feedback missing (as the clock judges it)?"""
+        return self.ctx.clock.drives_lost(self.feedback, self.ctx.now()) is not None
 
     def _check_following(self, t: np.ndarray, q: np.ndarray) -> None:
         """Every feedback sample (t (n,), q (n, 6)) against the setpoint the drives had
@@ -207,13 +201,10 @@ class Supervisor:
             code, message, detail = self._pending
             self._pending = None
             self.trip(code, message, **detail)
-        fb, cfg = self.feedback, self.ctx.cfg
-        if self.ctx.sim:
-            silent = time.monotonic() - self.heard
-            if fb is not None and silent > cfg.sim_timeout:
-                self.trip("feedback_lost", f"no feedback or sign of the drives for {silent:.1f} s")
-        elif fb is not None and now - fb[3] > cfg.feedback_timeout:
-            self.trip("feedback_lost", f"no feedback for {now - fb[3]:.3f} s")
+        fb = self.feedback
+        lost = None if fb is None else self.ctx.clock.drives_lost(fb, now)
+        if lost is not None:
+            self.trip("feedback_lost", lost)
 
     # ---- how motions end -------------------------------------------------------------
 

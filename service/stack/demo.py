@@ -106,13 +106,9 @@ class DemoRun:
 
 
 def run_demo(robot: Robot, out: Path, *, clock: str = "sim", settle: float = 0.5) -> DemoRun:
-    """Run the demo; the recording goes to ``out / "demo.rrd"``."""
-    if clock == "sim":
-        return _run_on_sim_clock(robot, out, settle)
-    began = time.monotonic()
-    results = _run_on_wall_clock(robot, out, settle)
-    wall = time.monotonic() - began
-    return DemoRun(results, "wall", wall, wall)
+    """Run the demo on the clock named ``clock`` ("sim" or "wall"); the recording goes to
+    ``out / "demo.rrd"``."""
+    return _DEMOS[clock](robot, out, settle)
 
 
 def _result(
@@ -163,7 +159,8 @@ def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
     return DemoRun(results, "sim", sim, wall)
 
 
-def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> list[MotionResult]:
+def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
+    began = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
     endpoint = DEFAULT_ENDPOINT if _endpoint_free(DEFAULT_ENDPOINT) else None
     if endpoint is None:
@@ -183,7 +180,12 @@ def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> list[MotionRes
                 break
     finally:
         stack.close()
-    return results
+    wall = time.monotonic() - began
+    return DemoRun(results, "wall", wall, wall)
+
+
+#: The demo on each clock: the same motions, time handed out or real.
+_DEMOS = {"sim": _run_on_sim_clock, "wall": _run_on_wall_clock}
 
 
 def format_table(results: list[MotionResult]) -> str:
