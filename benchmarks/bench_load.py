@@ -79,8 +79,7 @@ class LoadResult:
 
 def _drive_counts(stack: LocalStack) -> np.ndarray:
     time.sleep(0.15)  # the drives classify a late setpoint 0.1 s after it came
-    with stack._lock:
-        fb = stack.feedback[-1]
+    fb = stack.latest("feedback") or {}
     keys = ("late_samples", "late_in_host_stalls", "host_stalls", "host_stall_longest")
     return np.array([fb.get(k, 0) for k in keys], dtype=float)  # none on the sim clock
 
@@ -95,8 +94,7 @@ def run_load(
     res = LoadResult(queries=clients * queries if kinds else 0)
     lock = threading.Lock()
     before = _drive_counts(stack)
-    with stack._lock:
-        cmd0 = len(stack.cmd)
+    cmd0 = stack.count("cmd")
     sessions = [zenoh.open(make_config(connect=[stack.endpoint])) for _ in range(SESSIONS)]
 
     def client(i: int) -> None:
@@ -145,8 +143,7 @@ def run_load(
     late, by_host, stalls, _ = after - before
     res.late, res.late_by_host, res.host_stalls = int(late), int(by_host), int(stalls)
     res.host_stall_longest = float(after[3])
-    with stack._lock:
-        res.setpoints = sum(len(m["samples"]) for m in stack.cmd[cmd0:])
+    res.setpoints = sum(len(m["samples"]) for m in stack.seen("cmd", cmd0))
     return res
 
 

@@ -1,4 +1,5 @@
-"""Benchmark: what rerun diagnostics cost the motion service (issue 6: within 10 %).
+"""Benchmark: what rerun diagnostics cost the motion service (the target: within 10 % of
+the service's CPU and stream timing without them).
 
 Real processes as in the service tests (``prrs serve`` and ``prrs sim`` over zenoh on
 loopback): each configuration, logging off and ``--rerun-save``, runs the same motion
@@ -101,9 +102,7 @@ def _late_samples(stack: LocalStack, timeout: float = 5.0) -> int:
 def _lighten(stack: LocalStack) -> None:
     """Drop the stack's feedback and state recorders: parsing 1.1 kHz of JSON in this
     process would compete for the two cores with the processes measured."""
-    for sub in stack._subs[2:]:
-        sub.undeclare()
-    stack._subs = stack._subs[:2]
+    stack.stop_recording("feedback", "state")
 
 
 def _recover(stack: LocalStack, timeout: float = 10.0) -> None:
@@ -177,16 +176,14 @@ class _Run:
     def _measure(self, seconds: float) -> None:
         stack, pid = self.stack, self.pid
         late0 = _late_samples(stack)
-        with stack._lock:
-            n0 = len(stack.cmd)
+        n0 = stack.count("cmd")
         threads0, cpu0, t0 = _threads(pid), _cpu_ticks(pid), time.monotonic()
         kids0 = _children_ticks(pid)
         n, refused, faults = _motions(stack, seconds)
         threads1, cpu1, t1 = _threads(pid), _cpu_ticks(pid), time.monotonic()
         kids1 = _children_ticks(pid)
         late1 = _late_samples(stack)
-        with stack._lock:
-            cmd = stack.cmd[n0:]
+        cmd = stack.seen("cmd", n0)
         wall = t1 - t0
         by_name: dict[str, int] = {}
         for tid, (name, ticks) in threads1.items():

@@ -51,9 +51,8 @@ def main() -> None:
         lat_ms = np.array(lat) * 1e3
 
         # 2. a long run of motions
-        with stack._lock:
-            n_cmd0 = len(stack.cmd)
-            late0 = stack.feedback[-1]["late_samples"]
+        n_cmd0 = stack.count("cmd")
+        late0 = (stack.latest("feedback") or {})["late_samples"]
         arrivals: list[float] = []
         pid = stack.procs["serve"].pid
         cpu0, wall0 = _cpu_seconds(pid), time.monotonic()
@@ -64,9 +63,8 @@ def main() -> None:
             stack.client.wait(r["motion_id"], timeout=30)
             k += 1
         cpu1, wall1 = _cpu_seconds(pid), time.monotonic()
-        with stack._lock:
-            msgs = stack.cmd[n_cmd0:]
-            late = stack.feedback[-1]["late_samples"] - late0
+        msgs = stack.seen("cmd", n_cmd0)
+        late = (stack.latest("feedback") or {})["late_samples"] - late0
         arrivals = [m["_received"] for m in msgs]
         samples = sum(len(m["samples"]) for m in msgs)
         lead = np.array([m["samples"][0]["t"] - m["_received"] for m in msgs]) * 1e3

@@ -26,14 +26,14 @@ import numpy as np
 from benchmarks.proc import usage
 from control import load_robot
 from control.sim.plant import MujocoPlant
-from service.stack.demo import _script
+from service.stack.demo import demo_motions
 from service.stack.runner import SimRun, run_script
 from service.stack.script import parse_script
 
 
 def _steps(minutes: float | None, robot_home: list[float]) -> list[dict[str, object]]:
     if minutes is None:
-        return [{"request": body} for _, body, _ in _script(load_robot())]
+        return [{"request": body} for _, body, _ in demo_motions(load_robot())]
     x, y, z = robot_home
     n = max(1, round(minutes * 60 / 0.75))  # each 0.1 m move takes ~0.75 s with settling
     return [

@@ -1,9 +1,10 @@
 """Soak benchmark on the wall clock: the real processes (``prrs serve --rerun-save``, ``prrs
 sim``) move back and forth for ``--minutes`` while ``--clients`` clients query status and
-check. Run: ``python -m benchmarks.bench_soak --minutes M [--clients 50]``, plain and under
-``../shared/tools/slow-host --cpus 1.0``.
+check. Run: ``python -m benchmarks.bench_soak --minutes M [--clients 50]``, plain and on a
+slow, noisy host (a fraction of a core with random 20-120 ms freezes of the whole process
+group, as shared 2-vCPU VMs do).
 
-It reports, against the budgets of issue 12 (2-vCPU machine):
+It reports, against the real-time budgets on a 2-vCPU machine:
 
 - CPU per process (from /proc, % of one core): the service at idle hold (≤ 5 %) and while
   streaming (≤ 20 %), the simulated drives (≤ 30 %), the diagnostics writer (≤ 5 %), and

@@ -32,6 +32,7 @@ import numpy as np
 import orjson
 
 from control.errors import PrrsError
+from planner.request import decode_json
 
 DEFAULT_ROBOT_ID = "hit6"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -157,6 +158,23 @@ def feedback_frame(msg: dict[str, Any]) -> dict[str, Any]:
     ``t``, ``q``, ``qd``. KeyError when neither is there."""
     frame: dict[str, Any] | None = msg.get("frame")
     return frame or {k: [msg[k]] for k in ("t", "q", "qd")}
+
+
+def decode_body(payload: bytes) -> Any:
+    """A query's body, strictly (:func:`planner.request.decode_json`: UTF-8, a size limit,
+    no NaN, no absurd nesting; anything else an
+    :class:`~control.errors.InvalidRequestError`); nothing but white space is ``{}``."""
+    return decode_json(payload) if payload.strip() else {}
+
+
+def alive_who(payload: bytes) -> str | None:
+    """Who says it is alive in a ``{ns}/alive`` message ("service" or "drives"), or None
+    when the message is not one."""
+    try:
+        who = json.loads(payload).get("who")
+    except (ValueError, AttributeError, RecursionError):
+        return None
+    return who if isinstance(who, str) else None
 
 
 def decode(payload: bytes) -> Any:

@@ -43,9 +43,10 @@ class SimRobot(SimRun):
     def feedback(self) -> dict[str, np.ndarray]:
         """Every feedback sample up to now: ``t`` (N,), ``q`` and ``qd`` (N, 6) as
         measured, ``true_position`` (N, 3) and ``true_rotation`` (N, 3, 3) of the plant."""
-        with self.stack._lock:
-            # The drives' own samples (not repeats, nor what a test itself published there)
-            fb = [m for m in self.stack.feedback if not m.get("repeat") and "true_position" in m]
+        # The drives' own samples (not repeats, nor what a test itself published there)
+        fb = [
+            m for m in self.stack.seen("feedback") if not m.get("repeat") and "true_position" in m
+        ]
         return {
             "t": np.asarray([m["t"] for m in fb]),
             "q": np.asarray([m["q"] for m in fb]),

@@ -1,7 +1,8 @@
 """The simulated drives: the MuJoCo plant behind six slider drives, as a zenoh node.
 
-- :mod:`service.drives.wall_clock`: in real time, as a real drive (``prrs sim``);
+- :mod:`service.drives.wall_clock`: in real time, as a real buffered drive (``prrs sim``);
 - :mod:`service.drives.lockstep`: on the simulated clock, owning time (``--clock sim``);
-- :mod:`service.drives.setpoints`: the ``{ns}/cmd`` message as drive samples;
-- :mod:`service.drives.stalls`: the host-stall witness of the wall-clock drives.
+- :mod:`service.drives.plant_drives`: what both share (the plant, the ``{ns}/cmd``
+  message as drive samples, the brake and re-enabling);
+- :mod:`service.drives.stalls`: the host-stall witness of the real-time drives.
 """

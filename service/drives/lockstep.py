@@ -3,7 +3,7 @@
 The drives advance the physics only over time their setpoints cover, and only up to the
 time budget a runner gave them ("run until T", as ROS 2's ``SimulateSteps`` or FMI's
 ``doStep``): otherwise time stands still, so there is nothing to brake for when nobody
-commands and no host is too slow (``shared/notes/sim-clock.md``). Time starts at 0 on
+commands and no host is too slow (docs/clocks.md tells the background). Time starts at 0 on
 the 1 ms grid; each step's measurement is published as ``{ns}/feedback`` stamped with
 simulated time, and folded into a SHA-256 of the feedback stream (t, q, q̇ as float64):
 the same setpoints give bit-identical physics, whatever the host.
@@ -18,7 +18,6 @@ for setpoints, the drives brake and log it.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import math
 import threading
@@ -30,18 +29,18 @@ import numpy as np
 import zenoh
 
 from control.errors import InvalidRequestError, PrrsError, number_in_range
-from control.plant import DriveSamples, MujocoPlant, PlantConfig
+from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
-from planner.request import decode_json
-from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
+from service.drives.plant_drives import PlantDrives, parse_setpoints
 from service.protocol import (
+    alive_who,
+    decode_body,
     encode,
     encode_measured,
     encode_reply,
     error_reply,
     internal_error_reply,
-    keys,
 )
 
 log = logging.getLogger("prrs.sim")
@@ -62,7 +61,7 @@ class LockstepConfig:
     start: Pose | None = None
 
 
-class LockstepDrives:
+class LockstepDrives(PlantDrives):
     """The plant behind six drives on the simulated clock (see the module docstring)."""
 
     def __init__(
@@ -73,13 +72,11 @@ class LockstepDrives:
         config: LockstepConfig | None = None,
         plant_config: PlantConfig | None = None,
     ) -> None:
-        self.robot, self.cfg = robot, config or LockstepConfig()
-        base = plant_config or PlantConfig()
+        self.cfg = config or LockstepConfig()
         # The drives never step past their setpoints here, so the plant's own watchdog
         # cannot trip on a gap; it stays for the overload protection only.
-        self.plant = MujocoPlant(robot, PlantConfig(**{**base.__dict__, "watchdog_timeout": 1e9}))
-        self.plant.reset(self.cfg.start or robot.home, t0=0.0)
-        self.keys = keys(robot_id)
+        super().__init__(robot, robot_id, plant_config, watchdog_timeout=1e9,
+                         start=self.cfg.start, t0=0.0)  # fmt: skip
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
@@ -87,7 +84,6 @@ class LockstepDrives:
         self._heard_service: float | None = None  # wall time; None: no service yet
         self._hash = hashlib.sha256()
         self.steps = 0
-        self.rejected = 0
         self._last_msg: dict[str, Any] = {}
         block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
         self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
@@ -126,42 +122,18 @@ class LockstepDrives:
         try:
             batch, brake = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
-            self.rejected += 1
-            log.warning("malformed setpoints ignored: %s", exc)
+            self.malformed(exc)
             return
         with self._cond:
             self._heard_service = time.monotonic()
             if len(batch.t):
                 self._covered = max(self._covered, float(batch.t[-1]) + self.cfg.period)
-            self._play(batch, brake)
+            if self.accepts(batch, brake):
+                self.play(batch)
             self._cond.notify_all()
 
-    def _play(self, batch: DriveSamples, brake: bool) -> None:
-        plant = self.plant
-        if brake:  # the service's fault stop has ended: stand on the brakes
-            if not plant.braked:
-                plant.brake("commanded by the service after its fault stop")
-                log.info("drives on their brakes at t = %.3f, as commanded", plant.now)
-            return
-        if plant.braked:
-            still = len(batch.t) > 0 and np.abs(batch.qd).max() == 0.0
-            if not still or np.abs(batch.q[0] - plant.measure().q).max() > REENABLE_TOLERANCE:
-                return  # a braked drive ignores motion until told to hold where it is
-            pose = plant.pose()
-            plant.reset((pose[0], pose[1]), t0=plant.now)
-            log.info("drives re-enabled at t = %.3f", plant.now)
-        try:
-            plant.command(batch)
-        except PrrsError as exc:
-            self.rejected += 1
-            log.warning("setpoints refused: %s", exc)
-
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        try:
-            who = json.loads(sample.payload.to_bytes()).get("who")
-        except (ValueError, AttributeError, RecursionError):
-            return
-        if who == "service":
+        if alive_who(sample.payload.to_bytes()) == "service":
             with self._cond:
                 self._heard_service = time.monotonic()
 
@@ -170,7 +142,7 @@ class LockstepDrives:
         changes nothing; every reply reports where the drives are."""
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
-            body = decode_json(raw) if raw.strip() else {}
+            body = decode_body(raw)
             if not isinstance(body, dict) or set(body) - {"until", "wait"}:
                 raise InvalidRequestError(
                     'expected {"until": T | null, "wait": bool} (all optional)', field="body"

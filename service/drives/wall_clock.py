@@ -40,13 +40,12 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
-from control.errors import PrrsError
-from control.plant import Measurement, MujocoPlant, PlantConfig
+from control.plant import Measurement, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
-from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
+from service.drives.plant_drives import PlantDrives, parse_setpoints
 from service.drives.stalls import StallWitness, late_by_stall
-from service.protocol import encode_measured, keys
+from service.protocol import encode_measured
 from service.realtime import realtime_thread
 
 log = logging.getLogger("prrs.sim")
@@ -65,7 +64,7 @@ class SimConfig:
     stall_grace: float = 0.010
 
 
-class SimulatedDrives:
+class SimulatedDrives(PlantDrives):
     """The plant and its zenoh plumbing (see the module docstring)."""
 
     def __init__(
@@ -76,20 +75,17 @@ class SimulatedDrives:
         config: SimConfig | None = None,
         plant_config: PlantConfig | None = None,
     ) -> None:
-        self.robot, self.cfg = robot, config or SimConfig()
-        base = plant_config or PlantConfig()
-        pc = PlantConfig(**{**base.__dict__, "watchdog_timeout": self.cfg.watchdog_timeout})
-        self.plant = MujocoPlant(robot, pc)
+        self.cfg = config or SimConfig()
         # The drives' clock on the setpoints' 1 ms grid, as a drive synchronizes to its
         # master's distributed clock: a plant stepping at another phase plays each setpoint
         # up to half a period early or late (measured: ~100 µm of following error at
         # 0.5 m/s, against ~1 µm on the grid).
         t0 = math.ceil(time.monotonic() / self.cfg.period) * self.cfg.period
-        self.plant.reset(self.cfg.start or robot.home, t0=t0)
-        self.keys = keys(robot_id)
+        super().__init__(robot, robot_id, plant_config,
+                         watchdog_timeout=self.cfg.watchdog_timeout, start=self.cfg.start,
+                         t0=t0)  # fmt: skip
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self.rejected = 0
         self.late_samples = 0  # setpoints that arrived after their own timestamp
         self.late_in_host_stalls = 0  # of them, those a host stall explains
         self._late: list[tuple[float, float]] = []  # (due, arrived), not yet classified
@@ -115,35 +111,19 @@ class SimulatedDrives:
         try:
             batch, brake = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
-            self.rejected += 1
-            log.warning("malformed setpoints ignored: %s", exc)
+            self.malformed(exc)
             return
         with self._lock:
             if len(batch.t):
                 self._arrivals.append((float(batch.t[0]), float(batch.t[-1]), arrived))
             self._late.extend((float(t), arrived) for t in batch.t[batch.t < arrived])
-            if brake:  # the service's fault stop has ended: stand on the brakes
-                if not self.plant.braked:
-                    self.plant.brake("commanded by the service after its fault stop")
-                    log.info("drives on their brakes at t = %.3f, as commanded", self.plant.now)
+            if not self.accepts(batch, brake):
                 return
-            if self.plant.braked:
-                meas = self.plant.measure()
-                still = np.abs(batch.qd).max() == 0.0
-                if not still or np.abs(batch.q[0] - meas.q).max() > REENABLE_TOLERANCE:
-                    return  # a braked drive ignores motion until told to hold where it is
-                pose = self.plant.pose()
-                self.plant.reset((pose[0], pose[1]), t0=self.plant.now)
-                log.info("drives re-enabled at t = %.3f", self.plant.now)
             # Replacing buffered setpoints, not continuing after them (half a period of
             # slack: a continuation starts exactly one period after the buffer's end).
             if len(batch.t) and batch.t[0] < self.plant.covered_until - 0.5 * self.cfg.period:
                 self.superseded = (float(batch.t[0]), arrived)
-            try:
-                self.plant.command(batch)
-            except PrrsError as exc:
-                self.rejected += 1
-                log.warning("setpoints refused: %s", exc)
+            self.play(batch)
 
     def _classify_late(self, now: float) -> None:
         """Count the late setpoints that arrived over 0.1 s ago (see the module docstring)."""

@@ -26,7 +26,7 @@ from control.kinematics import inverse_kinematics
 from control.pose import Pose, rpy_from_matrix
 from control.screws import exp_so3
 from control.workspace import travel_range
-from planner.request import MotionRequest, decode_json, parse_request
+from planner.request import MotionRequest, parse_request
 from planner.soft_limits import AXES, SoftLimits
 from planner.trajectory import PlatformState, Trajectory
 from service.node.context import NodeContext
@@ -34,7 +34,7 @@ from service.node.planning import PlannerProcess
 from service.node.stream import Stream
 from service.node.supervisor import Supervisor
 from service.node.timeline import Segment, Timeline
-from service.protocol import FaultActiveError
+from service.protocol import FaultActiveError, decode_body
 
 #: A travel direction's elements (any scale: it is normalised) and its least norm.
 DIRECTION_RANGE = (-1e6, 1e6)
@@ -193,7 +193,7 @@ class Commands:
 
     def recent(self, body: bytes) -> dict[str, Any]:
         """``{}`` or ``{"since": SEQ}``: the kept events (numbered after SEQ), oldest first."""
-        d = decode_json(body) if body.strip() else {}
+        d = decode_body(body)
         if not isinstance(d, dict) or set(d) - {"since"}:
             raise InvalidRequestError('expected {} or {"since": SEQ}', field="body")
         since = d.get("since")
@@ -220,7 +220,7 @@ class Commands:
     def config_read(self, body: bytes) -> dict[str, Any]:
         """``{}`` (or nothing): the settings, as ``{ns}/config`` with ``{}``. A key of its
         own, so that access control can let observers read but not set."""
-        d = decode_json(body) if body.strip() else {}
+        d = decode_body(body)
         if d != {}:
             raise InvalidRequestError("config/read: expected {} (it only reads)", field="body")
         return self._config_reply()
@@ -230,7 +230,7 @@ class Commands:
         (or clear) the box on the platform pose in base coordinates that every sample of
         every later motion and check must keep. A box that the commanded pose, now or
         where the scheduled motion ends, lies outside is refused: no motion could start."""
-        d = decode_json(body) if body.strip() else {}
+        d = decode_body(body)
         if not isinstance(d, dict):
             raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}",
                                       field="body")  # fmt: skip
@@ -272,7 +272,7 @@ class Commands:
         (default: the commanded pose now) along the unit 6-D direction [d_v; d_ω] in base
         coordinates, the pose at s being (p + s d_v, exp(s d_ω) R)
         (:func:`control.workspace.travel_range`)."""
-        d = decode_json(body) if body.strip() else {}
+        d = decode_body(body)
         if not isinstance(d, dict):
             raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}",
                                       field="body")  # fmt: skip

@@ -23,7 +23,6 @@ on (``ServiceConfig.clock``, wall or simulated) is :mod:`service.node.clock`'s a
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -46,6 +45,7 @@ from service.node.planning import PlannerProcess
 from service.node.stream import Stream
 from service.node.supervisor import Supervisor
 from service.protocol import (
+    alive_who,
     encode,
     encode_reply,
     encode_stream,
@@ -194,11 +194,7 @@ class MotionService:
         return lambda sample: fn(sample.payload.to_bytes())
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        try:
-            who = json.loads(sample.payload.to_bytes()).get("who")
-        except (ValueError, AttributeError, RecursionError):
-            return
-        if who == "drives":
+        if alive_who(sample.payload.to_bytes()) == "drives":
             self.ctx.clock.heard_drives()
 
     # ---- what the streaming loop publishes (see service.node.clock) ------------------

@@ -47,7 +47,7 @@ def _endpoint_free(endpoint: str) -> bool:
         return s.connect_ex((host, int(port))) != 0
 
 
-def _script(robot: Robot) -> list[tuple[str, dict[str, Any], Pose]]:
+def demo_motions(robot: Robot) -> list[tuple[str, dict[str, Any], Pose]]:
     """The demo's motions: (name, request body, target pose)."""
     home = np.asarray(robot.home.position)
 
@@ -86,9 +86,8 @@ def _measure(stack: LocalStack, reply: dict[str, Any], t_end: float) -> tuple[fl
     t0 = reply["starts_at"]
     win = (st["t"] >= t0) & (st["t"] <= t_end)
     peak = float(np.abs(st["tau_ff"][win]).max()) if win.any() else 0.0
-    with stack._lock:
-        errs = [s["following_error"] for s in stack.states
-                if t0 <= s["t"] <= t_end and s["following_error"] is not None]  # fmt: skip
+    errs = [s["following_error"] for s in stack.seen("state")
+            if t0 <= s["t"] <= t_end and s["following_error"] is not None]  # fmt: skip
     return peak, float(np.abs(np.asarray(errs)).max()) if errs else 0.0
 
 
@@ -145,7 +144,7 @@ def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
               f"{run.stack.robot_id}; recording to {rrd}")  # fmt: skip
         run.advance(settle)  # the drives come off their brakes and settle, as at power-up
         began, t0 = time.monotonic(), run.t
-        for name, body, target in _script(robot):
+        for name, body, target in demo_motions(robot):
             reply = run.client.request("motion", body)
             end = run.wait(reply["motion_id"], end=reply["starts_at"] + reply["duration"])
             run.advance(settle)
@@ -170,7 +169,7 @@ def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
     results = []
     try:
         print(f"service on {stack.endpoint}, robot id {stack.robot_id}; recording to {rrd}")
-        for name, body, target in _script(robot):
+        for name, body, target in demo_motions(robot):
             reply = stack.client.request("motion", body)
             end = stack.client.wait(reply["motion_id"], timeout=60)
             time.sleep(settle)

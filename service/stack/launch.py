@@ -119,12 +119,12 @@ class LocalStack:
             else make_config(connect=listening)
         )
         self.session = zenoh.open(conf)
-        stores = (("cmd", self.cmd), ("events", self.events), ("feedback", self.feedback),
-                  ("state", self.states)) if self.record else ()  # fmt: skip
-        self._subs = [
-            self.session.declare_subscriber(self.keys[k], self._recorder(store))
-            for k, store in stores
-        ]
+        self._stores = {"cmd": self.cmd, "events": self.events, "feedback": self.feedback,
+                        "state": self.states}  # fmt: skip
+        self._subs = {
+            k: self.session.declare_subscriber(self.keys[k], self._recorder(store))
+            for k, store in (self._stores.items() if self.record else ())
+        }
         self.client = Client(robot_id=self.robot_id, session=self.session, timeout=10.0)
         self.wait_ready()
 
@@ -136,6 +136,36 @@ class LocalStack:
                 store.append(msg)
 
         return on
+
+    # ---- what the stack saw ------------------------------------------------------------
+
+    def seen(self, kind: str, since: int = 0) -> list[dict[str, Any]]:
+        """A copy of the messages received on ``{ns}/<kind>`` ("cmd", "events",
+        "feedback" or "state"), oldest first, from the ``since``-th on. Each carries
+        ``_received``, this process's CLOCK_MONOTONIC when it came."""
+        with self._lock:
+            return self._stores[kind][since:]
+
+    def count(self, kind: str) -> int:
+        """How many messages of ``kind`` were received (an index for :meth:`seen`)."""
+        with self._lock:
+            return len(self._stores[kind])
+
+    def latest(self, kind: str) -> dict[str, Any] | None:
+        """The newest message of ``kind``, or None."""
+        with self._lock:
+            store = self._stores[kind]
+            return store[-1] if store else None
+
+    def stop_recording(self, *kinds: str) -> None:
+        """Keep no more messages of ``kinds`` (a benchmark that must not parse a kHz of
+        JSON in its own process while it measures the others)."""
+        for kind in kinds:
+            sub = self._subs.pop(kind, None)
+            if sub is not None:
+                sub.undeclare()
+
+    # ---- processes -----------------------------------------------------------------------
 
     def start(self, which: str) -> None:
         """Start "serve", "sim" or (with ``router=True``) "router"."""
@@ -192,18 +222,16 @@ class LocalStack:
     ) -> dict[str, Any]:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            with self._lock:
-                for e in self.events:
-                    if e["event"] == name and (motion_id is None or e["motion_id"] == motion_id):
-                        return e
+            for e in self.seen("events"):
+                if e["event"] == name and (motion_id is None or e["motion_id"] == motion_id):
+                    return e
             time.sleep(0.01)
         raise TimeoutError(f"no {name} event for {motion_id}")
 
     def stream(self) -> dict[str, np.ndarray]:
         """The setpoints the drives play: each batch supersedes earlier samples from its
         first timestamp on. Also checks that seq strictly increases."""
-        with self._lock:
-            msgs = list(self.cmd)
+        msgs = self.seen("cmd")
         seqs = [m["seq"] for m in msgs]
         if not all(b > a for a, b in itertools.pairwise(seqs)):
             raise RuntimeError("cmd seq did not strictly increase")
@@ -221,14 +249,14 @@ class LocalStack:
         return {"t": np.asarray(t), "q": a[:, 0], "qd": a[:, 1], "qdd": a[:, 2], "tau_ff": a[:, 3]}
 
     def true_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        with self._lock:
-            fb = self.feedback[-1]
+        fb = self.latest("feedback")
+        assert fb is not None, "no feedback from the simulated drives yet"
         return np.asarray(fb["true_position"]), np.asarray(fb["true_rotation"]).reshape(3, 3)
 
     def close(self) -> None:
         for which in list(self.procs):
             self.kill(which, signal.SIGTERM)
-        for s in self._subs:
+        for s in self._subs.values():
             s.undeclare()
         self.client.close()
         self.session.close()

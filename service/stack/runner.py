@@ -4,7 +4,8 @@
 the drives with a time budget of 0: nothing moves until the runner says "run until T"
 (``{ns}/sim/run``). The runner then waits until the *service* has processed the
 feedback at T, so a request it sends next is handled at ``now = T`` exactly, on any host.
-That is what makes a run repeatable to the bit (``shared/notes/sim-clock.md``).
+That is what makes a run repeatable to the bit: requests land at simulated instants, and
+the physics between them is a pure function of the setpoints (docs/clocks.md).
 
 :func:`run_script` plays a script (:mod:`service.stack.script`) on it and reports each step's
 outcome; ``prrs run``, ``prrs demo`` and :mod:`service.testing` are built on the two.
@@ -139,10 +140,10 @@ class SimRun:
         ``t`` too."""
         if not self.stack.record:
             return True
-        st = self.stack
-        with st._lock:  # the setpoints come on another link than the feedback: both
-            fed = bool(st.feedback) and st.feedback[-1]["t"] >= t - 1e-9
-            return fed and bool(st.cmd) and st.cmd[-1]["samples"][-1]["t"] >= t - 1e-9
+        # The setpoints come on another link than the feedback: both.
+        fb, cmd = self.stack.latest("feedback"), self.stack.latest("cmd")
+        return (fb is not None and fb["t"] >= t - 1e-9
+                and cmd is not None and cmd["samples"][-1]["t"] >= t - 1e-9)  # fmt: skip
 
     def advance(self, dt: float) -> None:
         self.run_until(self.t + dt)

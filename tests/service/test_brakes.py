@@ -1,4 +1,4 @@
-"""Brakes after a fault stop (issue 13): once the fault's stop has ended, the service
+"""Brakes after a fault stop: once the fault's stop has ended, the service
 commands the drives onto their brakes (``"brake": true`` on every setpoint batch), the
 drives obey, and reset releases them on a hold where they stand. Real processes, on the
 simulated clock."""

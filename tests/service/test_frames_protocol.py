@@ -1,5 +1,5 @@
-"""Issue 13 through the protocol, on the simulated clock: tool and work frames, relative
-moves, timed trajectories, soft limits (``{ns}/config``) and travel (``{ns}/travel``).
+"""Through the protocol, on the simulated clock: tool and work frames, relative moves,
+timed trajectories, soft limits (``{ns}/config``) and travel (``{ns}/travel``).
 
 One stack for the module (each costs ~5 s to start). Expectations come from this file's
 own geometry in plain numpy (rigid transforms g_bp = g_bw g_wt g_pt⁻¹ written out here),

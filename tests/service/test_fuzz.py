@@ -285,6 +285,6 @@ def test_after_the_fuzz_the_service_streamed_and_started_only_what_was_asked(
     print(f"\nfuzz: {LEDGER.cases} cases, {len(msgs)} setpoint messages over {span:.1f} s, "
           f"{late} setpoints late at the drives")  # fmt: skip
     # Late setpoints are reported, not asserted: under this query load on a 2-core machine
-    # they are many (issue 7's load requirement, measured by benchmarks/bench_load.py).
+    # they are many (measured by benchmarks/bench_load.py).
     status = stack.client.status()
     assert status["ok"]

@@ -15,8 +15,8 @@ from tests.service.stack import Stack
 def test_fifty_clients_are_all_answered_while_motions_run(tmp_path: Path) -> None:
     """50 clients × 4 queries (100 queries/s, half of them plans) during back-and-forth
     motions, on the simulated clock paced to real time: 200 queries, one reply each, ok or
-    (checks only) refused at once as "busy" (issue 14: a check must not wait behind a queue
-    of seconds); all motions finished. How late setpoints reach real-time drives under this load is
+    (checks only) refused at once as "busy" (a check must not wait behind a queue of
+    seconds); all motions finished. How late setpoints reach real-time drives under this load is
     the benchmark's to measure (``python -m benchmarks.bench_load``, wall clock)."""
     s = Stack(tmp_path)
     try:
