@@ -33,9 +33,9 @@ energy m_c g Z only; F = M ẍ − ∂Q/∂x + ∂P/∂x (eq. 20–21, with d/dt
 in eq. 20, i.e. without Ṁ ẋ), and τ = (Jᵀ)⁻¹ F (eq. 22). It ignores rod rotation, rod and
 slider gravity and the gyroscopic term; it is kept to show how far off it is.
 
-Both are evaluated chain-major in blocks of samples, like :mod:`control.rates`; the one
-6 × 6 solve per sample is a Gaussian elimination vectorised over the block (see
-:func:`_solve_transpose`).
+Both are evaluated chain-major in blocks of samples (:mod:`control.chain_blocks`), on the
+chain motion of :mod:`control.rates`; the one 6 × 6 solve per sample is a Gaussian
+elimination vectorised over the block (see :func:`_solve_transpose`).
 """
 
 from __future__ import annotations
@@ -45,33 +45,34 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from control.chain_blocks import (
+    BLOCK,
+    Array,
+    Vec3,
+    blocks,
+    blocks_of,
+    chain_tile,
+    components,
+    cross,
+    dot,
+    jacobian_rows,
+    rod_x_rows,
+    rotation_rows,
+    sum_of_products,
+)
 from control.errors import InvalidRequestError
 from control.kinematics import IKResult, inverse_kinematics, sliders_and_jacobian
 from control.rates import (
-    _BLOCK,
+    ChainMotion,
     ChainRates,
-    Vec3,
-    _as_motion,
-    _blocks,
-    _blocks_of,
-    _chain_motion,
-    _ChainMotion,
-    _col,
-    _cross,
-    _dot,
-    _jacobian_rows,
-    _lin,
-    _motion_maps,
-    _rod_x_rows,
-    _rotation_rows,
-    _rows,
+    chain_motion,
+    checked_motion,
+    joint_centre_map,
+    motion_maps,
 )
-from control.rates import _constants as _rates_constants
 from control.robot import Robot
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,8 @@ def _sparse(M: Array, b: int = 0) -> _Sparse:
             tuple((j, float(M[i, j])) for j in range(3) if M[i, j] != 0.0) for i in range(3)
         )
     return tuple(
-        tuple((j, _col(M[:, i, j], b)) for j in range(3) if np.any(M[:, i, j])) for i in range(3)
+        tuple((j, chain_tile(M[:, i, j], b)) for j in range(3) if np.any(M[:, i, j]))
+        for i in range(3)
     )
 
 
@@ -150,19 +152,19 @@ def _constants(robot: Robot, b: int) -> _Constants:
     I = robot.rod_inertia
     diag = None
     if not np.any(I - I * np.eye(3)):
-        I1, I2, I3 = (_col(I[:, k, k], b) for k in range(3))
+        I1, I2, I3 = (chain_tile(I[:, k, k], b) for k in range(3))
         diag = ((I1, I2, I3), (I3 - I2, I1 - I3, I2 - I1))
     com = robot.platform_com
     return _Constants(
-        m_f=_col(m * f, b),
-        m_ff=_col(m * f * f, b),
-        m_f1f=_col(m * f * (1.0 - f), b),
-        load_g=_col(m_s + m * (1.0 - f), b),
-        load_q=_col(m_s + m * (1.0 - f) ** 2, b),
-        inv_l=_col(1.0 / robot.rod_length, b),
+        m_f=chain_tile(m * f, b),
+        m_ff=chain_tile(m * f * f, b),
+        m_f1f=chain_tile(m * f * (1.0 - f), b),
+        load_g=chain_tile(m_s + m * (1.0 - f), b),
+        load_q=chain_tile(m_s + m * (1.0 - f) ** 2, b),
+        inv_l=chain_tile(1.0 / robot.rod_length, b),
         I_rod_diag=diag,
         I_rod=_sparse(I, b),
-        m_ab=_col(m_s + m, b),
+        m_ab=chain_tile(m_s + m, b),
         m_p=float(robot.platform_mass),
         com=(float(com[0]), float(com[1]), float(com[2])),
         I_p=_sparse(robot.platform_inertia),
@@ -241,13 +243,13 @@ def _platform_wrench(
 ) -> list[Array]:
     """The platform's own wrench about its origin, six (n,) rows, for n samples
     (R9 (9, n) rows of vec(R), tw and ac (6, n) rows, Xa the acceleration map of
-    :func:`~control.rates._motion_maps`): F_p = m (g − a_c) at the centre of mass rc = R c
+    :func:`~control.rates.motion_maps`): F_p = m (g − a_c) at the centre of mass rc = R c
     (a_c = v̇ + ([ω̇]× + [ω]×[ω]×) R c), and M_p + rc × F_p with
     M_p = −R (I ω̇_p + ω_p × I ω_p), ω_p = Rᵀ ω.
     """
     n = R9.shape[1]
     R, SR = R9.reshape(3, 3, n), Xa[:9].reshape(3, 3, n)
-    w, wd = _rows(tw[3:]), _rows(ac[3:])
+    w, wd = components(tw[3:]), components(ac[3:])
 
     def times_com(M: Array) -> Vec3:  # M c for per-sample 3 × 3 rows M (3, 3, n)
         out = []
@@ -257,7 +259,11 @@ def _platform_wrench(
         return (out[0], out[1], out[2])
 
     def rotate_back(x: Vec3) -> Vec3:  # Rᵀ x
-        return (_dot(_rows(R[:, 0]), x), _dot(_rows(R[:, 1]), x), _dot(_rows(R[:, 2]), x))
+        return (
+            dot(components(R[:, 0]), x),
+            dot(components(R[:, 1]), x),
+            dot(components(R[:, 2]), x),
+        )
 
     rc, src = times_com(R), times_com(SR)
     F = (
@@ -267,10 +273,10 @@ def _platform_wrench(
     )
     wb, wdb = rotate_back(w), rotate_back(wd)
     Iw, Iwd = _matvec(c.I_p, wb), _matvec(c.I_p, wdb)
-    gyro = _cross(wb, Iw)
+    gyro = cross(wb, Iw)
     T = (Iwd[0] + gyro[0], Iwd[1] + gyro[1], Iwd[2] + gyro[2])
-    rcxF = _cross(rc, F)
-    return [*F, *(rcxF[k] - _dot(_rows(R[k]), T) for k in range(3))]
+    rcxF = cross(rc, F)
+    return [*F, *(rcxF[k] - dot(components(R[k]), T) for k in range(3))]
 
 
 def _rod_moment(c: _Constants, om: Vec3, al: Vec3) -> Vec3:
@@ -278,36 +284,36 @@ def _rod_moment(c: _Constants, om: Vec3, al: Vec3) -> Vec3:
     if c.I_rod_diag is not None:
         (I1, I2, I3), (d1, d2, d3) = c.I_rod_diag
         return (
-            _lin((I1, al[0]), (d1, om[1] * om[2])),
-            _lin((I2, al[1]), (d2, om[2] * om[0])),
-            _lin((I3, al[2]), (d3, om[0] * om[1])),
+            sum_of_products((I1, al[0]), (d1, om[1] * om[2])),
+            sum_of_products((I2, al[1]), (d2, om[2] * om[0])),
+            sum_of_products((I3, al[2]), (d3, om[0] * om[1])),
         )
     Iom, Ial = _matvec(c.I_rod, om), _matvec(c.I_rod, al)
-    gr = _cross(om, Iom)
+    gr = cross(om, Iom)
     return (Ial[0] + gr[0], Ial[1] + gr[1], Ial[2] + gr[2])
 
 
-def _rod_wrench(c: _Constants, mo: _ChainMotion, g: _Gravity) -> tuple[list[Array], Array]:
+def _rod_wrench(c: _Constants, mo: ChainMotion, g: _Gravity) -> tuple[list[Array], Array]:
     """The rods' wrench on the platform, Σ_i [G_A,i; r_i × G_A,i] (six (B,) rows), and the
     slider-side loads L (6, B) of one block (see :class:`_Constants` and the module
     docstring). Pᵀ M = n1 e2 − n2 e1 with n1 = N1 / l, n2 = (N2 + N3 c/s) / l."""
     N1, N2, N3 = _rod_moment(c, mo.omega, mo.alpha)
     n1 = N1 * c.inv_l
-    n2 = _lin((N3, mo.cot), plus=N2)
+    n2 = sum_of_products((N3, mo.cot), plus=N2)
     n2 *= -c.inv_l
     e1, e2 = mo.e1, mo.e2
-    PtM = tuple(_lin((n1, e2[k]), (n2, e1[k])) for k in range(3))
+    PtM = tuple(sum_of_products((n1, e2[k]), (n2, e1[k])) for k in range(3))
     aA, qdd = mo.point_accel, mo.qdd
     # G_A = m f g − m f (1 − f) q̈ x̂ − m f² a_A + Pᵀ M (see _Constants).
     G = [PtM[0] - c.m_ff * aA[0], PtM[1] - c.m_ff * aA[1], PtM[2] - c.m_ff * aA[2]]
     G[0] -= c.m_f1f * qdd
     for k in range(3):
         G[k] += c.m_f * g[k]
-    rxG = _cross(mo.arm, (G[0], G[1], G[2]))
+    rxG = cross(mo.arm, (G[0], G[1], G[2]))
     W = [G[0].sum(axis=0), G[1].sum(axis=0), G[2].sum(axis=0)]
     W += [rxG[0].sum(axis=0), rxG[1].sum(axis=0), rxG[2].sum(axis=0)]
     # L = (m_s + m (1 − f)) g_x − [(m_s + m (1 − f)²) q̈ + m f (1 − f) a_A,x + (Pᵀ M)_x].
-    load = _lin((c.load_q, qdd), (c.m_f1f, aA[0]), plus=PtM[0])
+    load = sum_of_products((c.load_q, qdd), (c.m_f1f, aA[0]), plus=PtM[0])
     np.subtract(c.load_g * g[0], load, out=load)
     return W, load
 
@@ -334,7 +340,7 @@ def complete_inverse_dynamics(
 ) -> Array:
     """Slider forces (N, 6) [N] of the complete model (see the module docstring)."""
     if rates is None:
-        tw, ac = _as_motion(ik, twist, accel)
+        tw, ac = checked_motion(ik, twist, accel)
     else:
         tw = np.asarray(twist, dtype=float).reshape(-1, 6)
         ac = np.asarray(accel, dtype=float).reshape(-1, 6)
@@ -344,16 +350,16 @@ def complete_inverse_dynamics(
     # Everything per block, the platform's per-sample rows too: all-sample temporaries
     # of several MB would come back from the allocator as fresh pages on every call,
     # and their page faults cost more than the per-call overhead blocks add.
-    for s in _blocks(n):
-        R9, twT, acT = _rotation_rows(ik, s), _rows_of(tw[s]), _rows_of(ac[s])
-        JT, nx = _jacobian_rows(ik, s), _rod_x_rows(ik, s)
+    for s in blocks(n):
+        R9, twT, acT = rotation_rows(ik, s), _rows_of(tw[s]), _rows_of(ac[s])
+        JT, nx = jacobian_rows(ik, s), rod_x_rows(ik, s)
         b = nx.shape[1]
         c = _constants(robot, b)
-        Xv, Xa = _motion_maps(R9, twT, acT)
+        Xv, Xa = motion_maps(R9, twT, acT)
         if rates is None:
-            mo = _chain_motion(robot, R9, Xv, Xa, JT[1], JT[2], nx)
+            mo = chain_motion(robot, R9, Xv, Xa, JT[1], JT[2], nx)
         else:
-            mo = rates._chains.take(s)
+            mo = rates.chains.take(s)
         W_p = _platform_wrench(c, R9, twT, acT, Xa, g)
         W_r, load = _rod_wrench(c, mo, g)
         tau = _solve_transpose(c, JT, [-(W_p[k] + W_r[k]) for k in range(6)]) - load
@@ -377,16 +383,16 @@ def _paper_terms(
     Returns (F_v as six (B,) rows, β ṅ_x (6, B)).
     """
     b = nx.shape[1]
-    arm_map = _rates_constants(robot, b).arm_map
-    r = _rows((arm_map[:, :9] @ R9).reshape(3, 6, b))
-    vA = _rows((arm_map @ Xv).reshape(3, 6, b))
+    arm_map = joint_centre_map(robot)
+    r = components((arm_map[:, :9] @ R9).reshape(3, 6, b))
+    vA = components((arm_map @ Xv).reshape(3, 6, b))
     jy, jz = JT[1], JT[2]
-    w = _rows(tw[3:])
+    w = components(tw[3:])
     qd = vA[0] + jy * vA[1] + jz * vA[2]
     ndot = (vA[0] - qd, vA[1], vA[2])
     mu = c.m_ab * qd
     beta = mu / nx
-    rxn = _cross(r, ndot)
+    rxn = cross(r, ndot)
     mu_wr = mu * (w[0] * r[0] + w[1] * r[1] + w[2] * r[2])
     mu_nr = mu * (r[0] + jy * r[1] + jz * r[2])
     spin = (mu_wr - mu_nr * w[0], jy * mu_wr - mu_nr * w[1], jz * mu_wr - mu_nr * w[2])
@@ -420,11 +426,11 @@ def paper_inverse_dynamics(
     n = len(tw)
     grav = -float(robot.platform_mass * robot.gravity[2]) if gravity else 0.0  # ∂(m_c g Z)/∂Z
     out = np.empty((n, 6))
-    for s in _blocks(n):
-        R9, twT, acT = _rotation_rows(ik, s), _rows_of(tw[s]), _rows_of(ac[s])
-        JT, nx = _jacobian_rows(ik, s), _rod_x_rows(ik, s)
+    for s in blocks(n):
+        R9, twT, acT = rotation_rows(ik, s), _rows_of(tw[s]), _rows_of(ac[s])
+        JT, nx = jacobian_rows(ik, s), rod_x_rows(ik, s)
         c = _constants(robot, nx.shape[1])
-        Xv, _ = _motion_maps(R9, twT, acT)
+        Xv, _ = motion_maps(R9, twT, acT)
         F_v, bnx = _paper_terms(robot, c, R9, Xv, JT, nx, twT)
         rhs = [c.m_p * acT[k] - F_v[k] for k in range(3)]
         rhs += [c.J_c * acT[k] - F_v[k] for k in range(3, 6)]
@@ -448,17 +454,17 @@ def _slider_speed_gradient(ik: IKResult, twist: Array) -> Array:
     """
     tw = np.asarray(twist, dtype=float).reshape(-1, 6)
     J = ik.jacobian
-    nx = ik._rod_x  # = ik.rods[..., 0], without building the (N, 6, 3) array
+    nx = ik.rod_x  # = ik.rods[..., 0], without building the (N, 6, 3) array
     jy, jz = J[..., 1], J[..., 2]
     ra = ik.arms
     r = (ra[..., 0], ra[..., 1], ra[..., 2])
     v = (tw[:, None, 0], tw[:, None, 1], tw[:, None, 2])
     w = (tw[:, None, 3], tw[:, None, 4], tw[:, None, 5])
-    wxr = _cross(w, r)
+    wxr = cross(w, r)
     vA = (v[0] + wxr[0], v[1] + wxr[1], v[2] + wxr[2])
     qd = vA[0] + jy * vA[1] + jz * vA[2]
     ndot = (vA[0] - qd, vA[1], vA[2])
-    rxn = _cross(r, ndot)
+    rxn = cross(r, ndot)
     wr = w[0] * r[0] + w[1] * r[1] + w[2] * r[2]
     nr = r[0] + jy * r[1] + jz * r[2]
     n_prime = (1.0, jy, jz)
@@ -538,7 +544,7 @@ def platform_dynamics(
     The inverse dynamics is affine in ẍ, so M's columns are Jᵀ(τ(ẍ = e_k) − τ(ẍ = 0))
     at zero twist and gravity, h = Jᵀ τ(ẋ, ẍ = 0), and the gravity term is Jᵀ τ(0, 0).
     Both built-in models give Jᵀ τ without solving for τ: Jᵀ τ = −W − Jᵀ(L − τ_friction)
-    for the complete model (:func:`_complete_wrenches`), Jᵀ τ = F for the paper's.
+    for the complete model (:func:`_complete_platform`), Jᵀ τ = F for the paper's.
     """
     fn = MODELS[model]
     tw = np.asarray(twist, dtype=float).reshape(-1, 6)
@@ -568,10 +574,10 @@ def _complete_platform(
     n = len(tw)
     mass, bias, grav = np.empty((n, 6, 6)), np.empty((n, 6)), np.empty((n, 6))
     m = 8  # motions per pose: 0–5 unit accelerations, 6 the twist, 7 rest
-    for s in _blocks_of(n, max(1, _BLOCK // m)):
-        JT, nx = _jacobian_rows(ik, s), _rod_x_rows(ik, s)
+    for s in blocks_of(n, max(1, BLOCK // m)):
+        JT, nx = jacobian_rows(ik, s), rod_x_rows(ik, s)
         b = nx.shape[1]
-        R9, JT, nx = (np.tile(x, m) for x in (_rotation_rows(ik, s), JT, nx))
+        R9, JT, nx = (np.tile(x, m) for x in (rotation_rows(ik, s), JT, nx))
         twT, acT = np.zeros((6, m * b)), np.zeros((6, m * b))
         twT[:, 6 * b : 7 * b] = tw[s].T
         for k in range(6):
@@ -580,8 +586,8 @@ def _complete_platform(
         for gk, gv in zip(g, _gravity(robot, True), strict=True):
             gk[6 * b :] = gv
         c = _constants(robot, m * b)
-        Xv, Xa = _motion_maps(R9, twT, acT)
-        mo = _chain_motion(robot, R9, Xv, Xa, JT[1], JT[2], nx)
+        Xv, Xa = motion_maps(R9, twT, acT)
+        mo = chain_motion(robot, R9, Xv, Xa, JT[1], JT[2], nx)
         W_p = _platform_wrench(c, R9, twT, acT, Xa, g)  # type: ignore[arg-type]
         W_r, load = _rod_wrench(c, mo, g)  # type: ignore[arg-type]
         if friction != NO_FRICTION:
@@ -607,11 +613,11 @@ def _paper_platform(robot: Robot, ik: IKResult, tw: Array) -> PlatformDynamics:
     grav = np.zeros((n, 6))
     grav[:, 2] = -float(robot.platform_mass * robot.gravity[2])
     bias = np.empty((n, 6))
-    for s in _blocks(n):
-        R9, twT = _rotation_rows(ik, s), _rows_of(tw[s])
-        JT, nx = _jacobian_rows(ik, s), _rod_x_rows(ik, s)
+    for s in blocks(n):
+        R9, twT = rotation_rows(ik, s), _rows_of(tw[s])
+        JT, nx = jacobian_rows(ik, s), rod_x_rows(ik, s)
         c = _constants(robot, nx.shape[1])
-        Xv, _ = _motion_maps(R9, twT, np.zeros_like(twT))
+        Xv, _ = motion_maps(R9, twT, np.zeros_like(twT))
         F_v, bnx = _paper_terms(robot, c, R9, Xv, JT, nx, twT)
         bias[s] = np.stack([(JT[j] * bnx).sum(axis=0) - F_v[j] for j in range(6)]).T
     bias += grav

@@ -64,6 +64,9 @@ class IKResult:
     joints:   (N, 6, 6) θ1…θ6 of every chain (θ1 [m] = q_i − q_home,i, θ2…θ6 [rad])
     status:   (N, 6) :class:`ChainStatus` flags (chain-level), 0 where the chain is fine
     jacobian: (N, 6, 6) slider speeds from the platform twist [v; ω] (base frame)
+    rod_x:    (N, 6) x components n_ix of the rod vectors [m]. The Jacobian's first
+              three columns are n_i / n_ix, so these six numbers per pose give the rods
+              without the (N, 6, 3) array (the rate and dynamics kernels read them)
     rods:     (N, 6, 3) rod vectors n_i = A_i − B_i [m]             (built on first use)
     arms:     (N, 6, 3) R_i = A_i − p, platform origin to joint [m]  (built on first use)
     Values stay finite where a chain is not reachable; the status says why.
@@ -77,7 +80,7 @@ class IKResult:
     max_condition: float
     position: Array  # (N, 3) the poses solved, as given
     rotation: Array  # (N, 3, 3)
-    _rod_x: Array
+    rod_x: Array
     _robot: Robot
     _conditioned: NDArray[np.bool_] | None = None  # when the caller has measured it already
 
@@ -93,7 +96,7 @@ class IKResult:
     @cached_property
     def rods(self) -> Array:
         """(N, 6, 3) rod vectors n_i = A_i − B_i [m]: n_ix · (first three Jacobian columns)."""
-        return self._rod_x[..., None] * self.jacobian[..., :3]
+        return self.rod_x[..., None] * self.jacobian[..., :3]
 
     @cached_property
     def arms(self) -> Array:
@@ -308,7 +311,7 @@ def inverse_kinematics(robot: Robot, position: ArrayLike, rotation: ArrayLike) -
         max_condition=robot.limits.joints.max_condition,
         position=p,
         rotation=R,
-        _rod_x=out.rod_x,
+        rod_x=out.rod_x,
         _robot=robot,
     )
 

@@ -23,9 +23,12 @@ u1 = s e2 + c e3 and k = u1 × u2' = c e2 − s e3, so with ḋ = Σ x_j e_j, d�
 - α_r = d × (d̈ − ω_r × (ω_r × d)) + ((θ̇2 θ̇3 − α_⊥ · k)/(d · k)) d
       = (ω3 ω2 − y2, y1 − ω3 ω1, (c α2 − θ̇2 θ̇3)/s), θ̈3 = α1, θ̈2 = s α2 + c α3.
 
-Arrays are (N, 6, 3) per chain vector, (N, 6) per chain scalar. Internally every quantity
-is chain-major, (6, B) per component, over blocks of B samples: per-chain constants are
-then rows along the contiguous batch axis, and a block's temporaries stay in cache.
+Arrays are (N, 6, 3) per chain vector, (N, 6) per chain scalar, the batch axis first.
+Internally every quantity is chain-major, (6, B) per component, over blocks of B samples
+(:mod:`control.chain_blocks`): per-chain constants are then rows along the contiguous
+batch axis, and a block's temporaries stay in cache. That kernel (:func:`motion_maps`,
+:func:`chain_motion`, :class:`ChainMotion`) is public because :mod:`control.dynamics`
+runs it too, on its own blocks.
 """
 
 from __future__ import annotations
@@ -35,66 +38,26 @@ from functools import cached_property, lru_cache
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from control.chain_blocks import (
+    Array,
+    Vec3,
+    blocks,
+    chain_tile,
+    components,
+    dot,
+    rod_x_rows,
+    rotation_rows,
+    sum_of_products,
+)
 from control.errors import InvalidRequestError
 from control.kinematics import IKResult
 from control.robot import Robot
 
-Array = NDArray[np.float64]
-Vec3 = tuple[Array, Array, Array]  # x, y, z components, each (6, B) (or (B,) per sample)
 # A constant per-chain vector as (6, b) tiles of its components, None where the component
 # is zero for every chain (the slider-fixed universal axes of a robot are often ⊥ X).
 Axis = tuple["Array | None", "Array | None", "Array | None"]
-
-# Samples per block. The kernels are memory-bound (a few hundred elementwise passes over
-# (6, B) arrays): blocks keep the temporaries in cache, as in the inverse kinematics, and
-# must be long enough that numpy's ~1 µs per call stays small; 1000–2000 samples measured
-# fastest (10,000 samples run as five blocks of 2000).
-_BLOCK = 2048
-
-
-# The helpers below accumulate in place: updating a temporary that was just computed
-# (still in cache) is cheaper than an operation with a fresh (6, B) result (a three-term
-# dot product ~30 % faster at B = 2000), and numpy elides temporaries itself only for
-# arrays over 256 KiB.
-
-
-def _lin(*terms: tuple[Array, Array], plus: Array | None = None) -> Array:
-    """Σ a_k b_k (+ ``plus``) over ``terms`` = ((a_1, b_1), ...), accumulated in place."""
-    (a, b), *rest = terms
-    t = a * b
-    for a, b in rest:
-        t += a * b
-    if plus is not None:
-        t += plus
-    return t
-
-
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    """a × b componentwise (cheaper than np.cross on (..., 3) arrays)."""
-    ax, ay, az = a
-    bx, by, bz = b
-    x = ay * bz
-    x -= az * by
-    y = az * bx
-    y -= ax * bz
-    z = ax * by
-    z -= ay * bx
-    return (x, y, z)
-
-
-def _dot(a: Vec3, b: Vec3) -> Array:
-    """a · b componentwise."""
-    t = a[0] * b[0]
-    t += a[1] * b[1]
-    t += a[2] * b[2]
-    return t
-
-
-def _rows(x: Array) -> Vec3:
-    """The three rows of a (3, ...) array, as a component triple."""
-    return (x[0], x[1], x[2])
 
 
 def _axis_dot(u: Axis, x: Vec3) -> Array:
@@ -116,75 +79,71 @@ def _axis_cross(u: Axis, x: Vec3) -> Vec3:
     return (diff(uy, Z, uz, Y), diff(uz, X, ux, Z), diff(ux, Y, uy, X))
 
 
-def _blocks(n: int) -> list[slice]:
-    """Slices of ``range(n)`` into blocks of about :data:`_BLOCK` samples."""
-    return _blocks_of(n, _BLOCK)
-
-
-def _blocks_of(n: int, block: int) -> list[slice]:
-    """Slices of ``range(n)`` into blocks of at most ``block`` samples, all of one length
-    but the last (shorter by less than the number of blocks), so that the constants tiled
-    to a block's length (:func:`_col`) serve all of them."""
-    if n == 0:
-        return []
-    size = -(-n // -(-n // block))
-    return [slice(s, s + size) for s in range(0, n, size)]
-
-
-def _col(v: ArrayLike, b: int) -> Array:
-    """Per-chain values (6,) as a contiguous (6, b) tile.
-
-    A (6, 1) column would broadcast, and numpy's broadcasting ufunc path costs about as
-    much per call (~1.5 µs) as the arithmetic of a (6, 1000) block; a tile of the block's
-    own shape takes the fast path for equal, contiguous shapes.
-    """
-    return np.repeat(np.asarray(v, dtype=float).reshape(6, 1), b, axis=1)
-
-
 def _axis(u: Array, b: int) -> Axis:
     """(6, 3) per-chain vectors as an :data:`Axis` tiled to (6, b)."""
     return (
-        _col(u[:, 0], b) if np.any(u[:, 0]) else None,
-        _col(u[:, 1], b) if np.any(u[:, 1]) else None,
-        _col(u[:, 2], b) if np.any(u[:, 2]) else None,
+        chain_tile(u[:, 0], b) if np.any(u[:, 0]) else None,
+        chain_tile(u[:, 1], b) if np.any(u[:, 1]) else None,
+        chain_tile(u[:, 2], b) if np.any(u[:, 2]) else None,
     )
+
+
+@lru_cache(maxsize=16)
+def joint_centre_map(robot: Robot) -> Array:
+    """The (18, 12) map from a per-sample [vec(M) (row-major); t] to the points M a_i + t.
+
+    Row 6 k + i gives component k for chain i, a_i being its spherical joint's centre in
+    the platform frame (``robot.platform_joints``) [m]. With M = R and t = 0 (the first
+    nine columns and :func:`~control.chain_blocks.rotation_rows`) the products are the
+    arms r_i = R a_i; with the maps of :func:`motion_maps` the joint centres' velocity
+    v_A,i = [ω]× R a_i + v and acceleration a_A,i = S R a_i + v̇. ``(map @ X).reshape(3,
+    6, B)`` gives them chain-major for (12, B) rows X.
+    """
+    arm_map = np.zeros((3, 6, 12))
+    for k in range(3):
+        arm_map[k, :, 3 * k : 3 * k + 3] = robot.platform_joints
+        arm_map[k, :, 9 + k] = 1.0
+    return arm_map.reshape(18, 12)
 
 
 @dataclass(frozen=True, eq=False)
 class _Constants:
     """Per-robot constants of the chain-major kernel, tiled to (6, b) for blocks of b."""
 
-    # (18, 12): a per-sample map [vec(M) (row-major); t] ↦ (M a_i + t)_k at row 6k + i,
-    # for the arms (M = R, t = 0) and the joint centres' velocity and acceleration.
-    arm_map: Array
+    arm_map: Array  # :func:`joint_centre_map`
     u1: Axis  # first universal-joint axis (fixed to the slider)
     inv_l: Array  # 1 / rod length
 
 
 @lru_cache(maxsize=16)
 def _constants(robot: Robot, b: int) -> _Constants:
-    arm_map = np.zeros((3, 6, 12))
-    for k in range(3):
-        arm_map[k, :, 3 * k : 3 * k + 3] = robot.platform_joints
-        arm_map[k, :, 9 + k] = 1.0
     return _Constants(
-        arm_map=arm_map.reshape(18, 12),
+        arm_map=joint_centre_map(robot),
         u1=_axis(robot.universal_axes[:, 0], b),
-        inv_l=_col(1.0 / robot.rod_length, b),
+        inv_l=chain_tile(1.0 / robot.rod_length, b),
     )
 
 
-def _motion_maps(R9: Array, tw: Array, ac: Array) -> tuple[Array, Array]:
+def motion_maps(R9: Array, tw: Array, ac: Array) -> tuple[Array, Array]:
     """Per-sample maps of the joint centres' motion, for n samples.
 
-    ``R9`` (9, n) rows of vec(R) (row-major), ``tw``, ``ac`` (6, n) rows of the twist and
-    acceleration. Returns (12, n) rows X_v = [vec([ω]× R); v] and X_a = [vec(S R); v̇]
-    with S = [ω̇]× + [ω]×[ω]× = [ω̇]× + ω ωᵀ − |ω|² I, so that v_A,i = [ω]× R a_i + v and
-    a_A,i = S R a_i + v̇ are one matrix product with the arms (``arm_map``) per block.
+    v_A,i = v + ω × r_i = [ω]× R a_i + v and a_A,i = v̇ + ω̇ × r_i + ω × (ω × r_i) =
+    S R a_i + v̇ with S = [ω̇]× + [ω]×[ω]× = [ω̇]× + ω ωᵀ − |ω|² I: linear in the constant
+    arm a_i, so one product with :func:`joint_centre_map` per block gives every chain's.
+
+    Parameters
+    ----------
+    R9 : (9, n) rows of vec(R) (row-major) of the platform rotations
+    tw : (6, n) rows of the twist [v; ω] [m/s, rad/s], base frame
+    ac : (6, n) rows of its time derivative [v̇; ω̇] [m/s², rad/s²]
+
+    Returns
+    -------
+    X_v, X_a : (12, n) rows [vec([ω]× R); v] and [vec(S R); v̇]
     """
     n = R9.shape[1]
     R = R9.reshape(3, 3, n)
-    (w0, w1, w2), (e0, e1, e2) = _rows(tw[3:]), _rows(ac[3:])
+    (w0, w1, w2), (e0, e1, e2) = components(tw[3:]), components(ac[3:])
     ww = w0 * w0 + w1 * w1 + w2 * w2
     w01, w02, w12 = w0 * w1, w0 * w2, w1 * w2
     S = (
@@ -198,42 +157,43 @@ def _motion_maps(R9: Array, tw: Array, ac: Array) -> tuple[Array, Array]:
         for j in range(3):
             Rj = (R[0, j], R[1, j], R[2, j])
             Xv[3 * k + j] = _axis_dot(W[k], Rj)
-            Xa[3 * k + j] = _dot(S[k], Rj)
+            Xa[3 * k + j] = dot(S[k], Rj)
     Xv[9:], Xa[9:] = tw[:3], ac[:3]
     return Xv, Xa
 
 
-class _ChainMotion(NamedTuple):
-    """Chain-major rates of B samples: every array (6, B), vectors as component triples.
+class ChainMotion(NamedTuple):
+    """Chain-major rates of B samples: every array (6, B), vectors as component triples
+    (:data:`~control.chain_blocks.Vec3`), base frame and SI units unless noted.
 
     ``omega`` and ``alpha`` are in the rod frame e = [u2', d × u2', d] (``e1``, ``e2``,
     ``d`` in the base frame); ``sin``, ``cos``, ``cot`` are s = |u1 × d|, c = u1 · d, c/s.
     """
 
-    arm: Vec3  # r = A − p
-    qd: Array  # q̇
-    qdd: Array  # q̈
-    rod_dot: Vec3  # ṅ
-    point_accel: Vec3  # a_A
-    d: Vec3
-    e1: Vec3  # u2'
-    e2: Vec3  # d × u2'
+    arm: Vec3  # r = A − p [m]
+    qd: Array  # q̇ [m/s]
+    qdd: Array  # q̈ [m/s²]
+    rod_dot: Vec3  # ṅ [m/s]
+    point_accel: Vec3  # a_A [m/s²]
+    d: Vec3  # n / l, unit
+    e1: Vec3  # u2', unit
+    e2: Vec3  # d × u2', unit
     sin: Array
     cos: Array
     cot: Array
-    omega: Vec3  # rod angular velocity, rod frame
-    alpha: Vec3  # rod angular acceleration, rod frame
+    omega: Vec3  # rod angular velocity [rad/s], rod frame
+    alpha: Vec3  # rod angular acceleration [rad/s²], rod frame
 
-    def take(self, s: slice) -> _ChainMotion:
+    def take(self, s: slice) -> ChainMotion:
         """The samples ``s`` of every array (contiguous copies, for the kernels' fast path)."""
 
         def cut(x: Array) -> Array:
             return np.ascontiguousarray(x[:, s])
 
         fields: list[Any] = [tuple(map(cut, f)) if isinstance(f, tuple) else cut(f) for f in self]
-        return _ChainMotion(*fields)
+        return ChainMotion(*fields)
 
-    def put(self, s: slice, block: _ChainMotion) -> None:
+    def put(self, s: slice, block: ChainMotion) -> None:
         """Write ``block`` into samples ``s``."""
         dst: Any
         src: Any
@@ -243,7 +203,7 @@ class _ChainMotion(NamedTuple):
                 dk[:, s] = sk
 
 
-def _empty_motion(n: int) -> _ChainMotion:
+def _empty_motion(n: int) -> ChainMotion:
     """Storage for n samples: one buffer (large enough for numpy to ask for huge pages,
     whose few page faults cost far less than those of thirty separate arrays)."""
     buf = iter(np.empty((29, 6, n)))  # 9 vectors, 5 scalars
@@ -251,7 +211,7 @@ def _empty_motion(n: int) -> _ChainMotion:
     def vec() -> Vec3:
         return (next(buf), next(buf), next(buf))
 
-    return _ChainMotion(
+    return ChainMotion(
         arm=vec(),
         qd=next(buf),
         qdd=next(buf),
@@ -268,36 +228,40 @@ def _empty_motion(n: int) -> _ChainMotion:
     )
 
 
-def _chain_motion(
+def chain_motion(
     robot: Robot, R9: Array, Xv: Array, Xa: Array, jy: Array, jz: Array, nx: Array
-) -> _ChainMotion:
+) -> ChainMotion:
     """Rates of one block of B samples (see the module docstring), chain-major.
 
     Parameters
     ----------
     R9 : (9, B) platform rotations, rows of vec(R) (row-major)
-    Xv, Xa : (12, B) the joint centres' motion maps (:func:`_motion_maps`)
+    Xv, Xa : (12, B) the joint centres' motion maps (:func:`motion_maps`)
     jy, jz : (6, B) Jacobian columns 1 and 2, n_y / n_x and n_z / n_x
-    nx : (6, B) rod x components n_x
+    nx : (6, B) rod x components n_x [m]
+
+    Returns
+    -------
+    The rates of the block, :class:`ChainMotion` (fresh arrays).
     """
     b = nx.shape[1]
     c = _constants(robot, b)
-    r = _rows((c.arm_map[:, :9] @ R9).reshape(3, 6, b))
-    vA = _rows((c.arm_map @ Xv).reshape(3, 6, b))
-    aA = _rows((c.arm_map @ Xa).reshape(3, 6, b))
+    r = components((c.arm_map[:, :9] @ R9).reshape(3, 6, b))
+    vA = components((c.arm_map @ Xv).reshape(3, 6, b))
+    aA = components((c.arm_map @ Xa).reshape(3, 6, b))
     # n = n_x (1, j_y, j_z): q̇ = n·v_A / n_x, q̈ = (n·a_A + |ṅ|²) / n_x.
-    qd = _lin((jy, vA[1]), (jz, vA[2]), plus=vA[0])
+    qd = sum_of_products((jy, vA[1]), (jz, vA[2]), plus=vA[0])
     ndot = (vA[0] - qd, vA[1], vA[2])
-    qdd = _dot(ndot, ndot)
+    qdd = dot(ndot, ndot)
     qdd /= nx
-    qdd += _lin((jy, aA[1]), (jz, aA[2]), plus=aA[0])
+    qdd += sum_of_products((jy, aA[1]), (jz, aA[2]), plus=aA[0])
     nddot = (aA[0] - qdd, aA[1], aA[2])
 
     # Rod frame: e1 = u2' = u1 × d / s, e2 = d × e1 = (u1 − c d) / s, e3 = d.
     dx = nx * c.inv_l
     d = (dx, dx * jy, dx * jz)
     p = _axis_cross(c.u1, d)
-    sin = np.sqrt(_dot(p, p))  # zero only at the joint's singularity
+    sin = np.sqrt(dot(p, p))  # zero only at the joint's singularity
     inv_s = 1.0 / sin
     cos = _axis_dot(c.u1, d)
     e1 = (p[0] * inv_s, p[1] * inv_s, p[2] * inv_s)
@@ -311,8 +275,8 @@ def _chain_motion(
     cot = cos * inv_s
 
     # ω_r and α_r in the rod frame, with ḋ = ṅ / l and d̈ = n̈ / l.
-    x1, x2 = _dot(e1, ndot) * c.inv_l, _dot(e2, ndot) * c.inv_l
-    y1, y2 = _dot(e1, nddot) * c.inv_l, _dot(e2, nddot) * c.inv_l
+    x1, x2 = dot(e1, ndot) * c.inv_l, dot(e2, ndot) * c.inv_l
+    y1, y2 = dot(e1, nddot) * c.inv_l, dot(e2, nddot) * c.inv_l
     w1, w2 = -x2, x1
     w3 = cot * w2
     a1 = w3 * w2
@@ -320,7 +284,7 @@ def _chain_motion(
     a2 = y1 - w3 * w1
     a3 = cot * a2
     a3 -= (w2 * inv_s) * (w1 * inv_s)  # (c α2 − θ̇2 θ̇3)/s, θ̇2 = ω2/s, θ̇3 = ω1
-    return _ChainMotion(
+    return ChainMotion(
         arm=r,
         qd=qd,
         qdd=qdd,
@@ -337,24 +301,10 @@ def _chain_motion(
     )
 
 
-def _rotation_rows(ik: IKResult, s: slice) -> Array:
-    """(9, B) rows of vec(R) (row-major) of the platform rotations of samples ``s``."""
-    return np.ascontiguousarray(ik.rotation[s].reshape(-1, 9).T)
-
-
-def _jacobian_rows(ik: IKResult, s: slice) -> Array:
-    """(6, 6, B) the Jacobian of samples ``s`` as rows of Jᵀ: [k, i] = J_ik, so [1] and [2]
-    are the chains' n_y / n_x and n_z / n_x."""
-    return np.ascontiguousarray(ik.jacobian[s].transpose(2, 1, 0))
-
-
-def _rod_x_rows(ik: IKResult, s: slice) -> Array:
-    """(6, B) n_x of samples ``s``: ik.rods is n_x times the Jacobian's first three
-    columns (n'_x = 1); the IK's stored n_x avoids building the (N, 6, 3) array."""
-    return np.ascontiguousarray(ik._rod_x[s].T)
-
-
-def _as_motion(ik: IKResult, twist: ArrayLike, accel: ArrayLike) -> tuple[Array, Array]:
+def checked_motion(ik: IKResult, twist: ArrayLike, accel: ArrayLike) -> tuple[Array, Array]:
+    """The twist [v; ω] [m/s, rad/s] and acceleration [v̇; ω̇] [m/s², rad/s²] of the N
+    samples of ``ik`` as (N, 6) arrays; :class:`InvalidRequestError` if any value is NaN
+    or infinite (the kernels would carry it through to every output without a word)."""
     n = len(ik.sliders)
     tw = np.asarray(twist, dtype=float).reshape(n, 6)
     ac = np.asarray(accel, dtype=float).reshape(n, 6)
@@ -387,58 +337,61 @@ class ChainRates:
     joint_accels:      (N, 6, 3) θ̈1 [m/s²], θ̈2, θ̈3 [rad/s²]
     joint_point_accel: (N, 6, 3) a_A, acceleration of each spherical joint centre
 
-    The (N, 6, 3) arrays are built on first use from the chain-major ``_chains``, which
-    :mod:`control.dynamics` uses directly.
+    chains:            the same motion chain-major, (6, N) per component
+                       (:class:`ChainMotion`, ω and α in the rod frame)
+
+    The (N, 6, 3) arrays are built on first use from ``chains``, which
+    :mod:`control.dynamics` reads directly.
     """
 
     qd: Array
     qdd: Array
-    _chains: _ChainMotion
+    chains: ChainMotion
 
     @cached_property
     def rod_dir(self) -> Array:
-        return _stack(self._chains.d)
+        return _stack(self.chains.d)
 
     @cached_property
     def rod_dot(self) -> Array:
-        return _stack(self._chains.rod_dot)
+        return _stack(self.chains.rod_dot)
 
     @cached_property
     def rod_ddot(self) -> Array:
-        aA = self._chains.point_accel
-        return _stack((aA[0] - self._chains.qdd, aA[1], aA[2]))
+        aA = self.chains.point_accel
+        return _stack((aA[0] - self.chains.qdd, aA[1], aA[2]))
 
     @cached_property
     def rod_omega(self) -> Array:
-        return _stack(self._to_base(self._chains.omega))
+        return _stack(self._to_base(self.chains.omega))
 
     @cached_property
     def rod_alpha(self) -> Array:
-        return _stack(self._to_base(self._chains.alpha))
+        return _stack(self._to_base(self.chains.alpha))
 
     @cached_property
     def u2(self) -> Array:
-        return _stack(self._chains.e1)
+        return _stack(self.chains.e1)
 
     @cached_property
     def joint_rates(self) -> Array:
-        ch = self._chains
+        ch = self.chains
         w1, w2, _ = ch.omega
         return _stack((ch.qd, w2 / ch.sin, w1))
 
     @cached_property
     def joint_accels(self) -> Array:
-        ch = self._chains
+        ch = self.chains
         a1, a2, a3 = ch.alpha
         return _stack((ch.qdd, ch.sin * a2 + ch.cos * a3, a1))
 
     @cached_property
     def joint_point_accel(self) -> Array:
-        return _stack(self._chains.point_accel)
+        return _stack(self.chains.point_accel)
 
     def _to_base(self, x: Vec3) -> Vec3:
         """Base-frame components of rod-frame ``x``."""
-        e1, e2, d = self._chains.e1, self._chains.e2, self._chains.d
+        e1, e2, d = self.chains.e1, self.chains.e2, self.chains.d
         return (
             x[0] * e1[0] + x[1] * e2[0] + x[2] * d[0],
             x[0] * e1[1] + x[1] * e2[1] + x[2] * d[1],
@@ -455,15 +408,15 @@ def chain_rates(robot: Robot, ik: IKResult, twist: ArrayLike, accel: ArrayLike) 
     twist : (N, 6) platform twist [v; ω] [m/s, rad/s], base frame
     accel : (N, 6) its time derivative [v̇; ω̇] [m/s², rad/s²]
     """
-    tw, ac = _as_motion(ik, twist, accel)
+    tw, ac = checked_motion(ik, twist, accel)
     n = len(tw)
     J = ik.jacobian
     out = _empty_motion(n)
-    for s in _blocks(n):
-        R9 = _rotation_rows(ik, s)
-        Xv, Xa = _motion_maps(R9, np.ascontiguousarray(tw[s].T), np.ascontiguousarray(ac[s].T))
+    for s in blocks(n):
+        R9 = rotation_rows(ik, s)
+        Xv, Xa = motion_maps(R9, np.ascontiguousarray(tw[s].T), np.ascontiguousarray(ac[s].T))
         jy, jz = np.ascontiguousarray(J[s, :, 1].T), np.ascontiguousarray(J[s, :, 2].T)
-        out.put(s, _chain_motion(robot, R9, Xv, Xa, jy, jz, _rod_x_rows(ik, s)))
+        out.put(s, chain_motion(robot, R9, Xv, Xa, jy, jz, rod_x_rows(ik, s)))
     return ChainRates(
-        qd=np.ascontiguousarray(out.qd.T), qdd=np.ascontiguousarray(out.qdd.T), _chains=out
+        qd=np.ascontiguousarray(out.qd.T), qdd=np.ascontiguousarray(out.qdd.T), chains=out
     )

@@ -464,7 +464,7 @@ def map_samples(
         max_condition=robot.limits.joints.max_condition,
         position=p,
         rotation=R,
-        _rod_x=rod_x,
+        rod_x=rod_x,
         _robot=robot,
         _conditioned=ok,
     )

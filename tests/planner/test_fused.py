@@ -49,7 +49,7 @@ def test_kernel_matches_numpy(seed: int, spread: float, gravity: bool) -> None:
     assert ok.any()
     _close(m.ik.sliders, ik.sliders)
     _close(m.ik.jacobian, ik.jacobian)
-    _close(m.ik._rod_x, ik._rod_x)
+    _close(m.ik.rod_x, ik.rod_x)
     _close(m.qd[ok], rates.qd[ok])
     _close(m.qdd[ok], rates.qdd[ok])
     _close(m.qddd[ok], slider_jerk(ik, rates, tw, ac, jk)[ok])
