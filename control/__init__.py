@@ -1,4 +1,14 @@
-"""The 6-PRRS robot model: description, kinematics, Jacobian (and later dynamics, plant).
+"""The 6-PRRS robot model: description, kinematics, Jacobian, dynamics, feedforward, laws.
+
+The robot's description (:mod:`control.robot`) and poses (:mod:`control.pose`); inverse
+and forward kinematics and the Jacobian (:mod:`control.kinematics`, on the screw-theory
+kernels of :mod:`control.screws`) and workspace queries (:mod:`control.workspace`); the
+chains' rates (:mod:`control.rates`) and the complete and the paper's inverse dynamics
+(:mod:`control.dynamics`); slider commands with computed-torque feedforward
+(:mod:`control.feedforward`) and the control laws (:mod:`control.laws`). The simulator,
+MuJoCo physics behind simulated drives, lives apart in :mod:`control.sim`
+(``control.plant`` is its stable import path). The model knows nothing of the motion
+service's transport or recording: nothing here imports zenoh or rerun.
 
 Import name ``control`` is this project's own package; it is unrelated to PyPI's
 ``control`` (python-control) and must never be installed beside it.
