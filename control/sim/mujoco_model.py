@@ -9,8 +9,10 @@ configuration, so MuJoCo's ``qpos0`` is home and its joint coordinates are ours:
   and a site at the rod tip A_i;
 - the platform a free body whose frame is the platform frame, with one site per A_i;
 - the spherical joints (θ4…θ6) are not dofs: each is an ``<equality><connect>`` of the
-  rod-tip site to the platform site, nearly hard (solref/solimp from
-  ``/work/shared/notes/platform-facts.md``: < 1e-6 m loop error with RK4 at 1 ms).
+  rod-tip site to the platform site, nearly hard (:data:`SOLREF`, :data:`SOLIMP`). MuJoCo's
+  default constraint softness leaves 1–2 mm of loop-closure error while the robot moves;
+  with these and RK4 at a 1 ms step the loops stay closed to under 1e-6 m
+  (:func:`loop_error`; ``docs/simulation.md`` has the measurements).
 
 MuJoCo conventions that differ from ours (SI units throughout): the free joint's qpos is
 [p; quat wxyz] and its qvel [v; ω_body] with v the velocity of the body origin in the
@@ -34,7 +36,9 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 #: Nearly hard connect constraints (time constant 2 ms, impedance 0.9999): with RK4 at
-#: dt = 1 ms these hold the loops closed to < 1e-6 m while moving (platform-facts.md).
+#: dt = 1 ms these hold the loops closed to < 1e-6 m while moving, where MuJoCo's default
+#: softness leaves 1–2 mm (measured with MuJoCo 4.0.1). implicitfast would need a step of
+#: 0.25 ms or less, with solref = 2·dt, for the same.
 SOLREF = "0.002 1"
 SOLIMP = "0.9999 0.9999 0.001"
 #: Rotational inertia [kg m²] of a slider body: it only translates, so any small

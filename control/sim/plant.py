@@ -2,12 +2,18 @@
 
 What the drives of the real robot will run, in simulation. Slider commands (t, q, q̇, q̈,
 τ_ff) are queued with their timestamps and played back at their own times, as a drive
-plays a timestamped setpoint stream (the stream carries timestamps and a short lookahead
-because a Python sender misses ticks now and then: ``shared/notes/platform-facts.md``).
-Each physics step the drive computes its force by :func:`~control.laws.drive_pd` from the
-command sample in force at the step's midpoint and the measured state at the step's start,
-saturates it and holds it over the step (RK4 holds ``ctrl`` over a step, so the midpoint
-is where a held force best represents a smooth one).
+plays a timestamped setpoint stream. Each physics step the drive computes its force by
+:func:`~control.laws.drive_pd` from the command sample in force at the step's midpoint and
+the measured state at the step's start, saturates it and holds it over the step (RK4
+holds ``ctrl`` over a step, so the midpoint is where a held force best represents a
+smooth one).
+
+Why timestamps and not arrival times: a Python sender cannot keep a 1 kHz beat. On the
+2-core machines the project runs on, ``time.sleep(0.001)`` made only about 835 Hz, and a
+loop that sleeps to an absolute deadline and spins the last millisecond (period p99
+1.00 ms) was still late by 4–14 ms now and then, which its receiver saw as gaps of
+7–48 ms. A stream that must never starve therefore carries timestamps and a short
+lookahead, and the drives play each sample at its own time (``docs/simulation.md``).
 
 The physics is the MJCF of :mod:`control.sim.mujoco_model`, built from a *perturbed* copy of
 the robot (masses scaled, a payload added) with slider friction the feedforward does not
