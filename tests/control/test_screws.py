@@ -31,7 +31,8 @@ from control.screws import (
 
 Array = NDArray[np.float64]
 
-PEER_CASES = Path(__file__).resolve().parents[2].parent / "shared" / "peer-cases" / "ik-geo"
+# Vendored with the tests (see its README.md): the columns, the source and the licence.
+PEER_CASES = Path(__file__).resolve().parents[1] / "data" / "ik-geo"
 CASE_TOL = 1e-9
 
 # A decorator, not a loaded profile: the suite's global hypothesis settings stay untouched.
@@ -104,20 +105,31 @@ def unit_vectors(draw: st.DrawFn) -> Array:
 
 
 def _peer_rows(name: str) -> list[object]:
+    """One parameter per case of ``name``, or a single None that :func:`_peer_case` fails:
+    the cases ship with the tests, so a missing file is a broken checkout, and a check that
+    did not run must not pass as a skip (nor as an empty parameter set, which pytest skips)."""
     path = PEER_CASES / name
     if not path.is_file():
-        reason = f"IK-Geo peer cases not found: {path} (expected ../shared from the repo root)"
-        return [pytest.param(None, marks=pytest.mark.skip(reason=reason))]
+        return [pytest.param(None, id=f"{name}:missing")]
     rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if len(rows) == 0:
+        return [pytest.param(None, id=f"{name}:empty")]
     return [pytest.param(row, id=f"{name}:line{i + 2}") for i, row in enumerate(rows)]
+
+
+def _peer_case(row: Array | None, name: str) -> Array:
+    if row is None:
+        pytest.fail(f"IK-Geo peer cases missing or empty: {PEER_CASES / name}")
+    return row
 
 
 # ------------------------------------------------------------------ IK-Geo peer cases
 
 
 @pytest.mark.parametrize("row", _peer_rows("sp_1.csv"))
-def test_sp1_peer_cases(row: Array) -> None:
+def test_sp1_peer_cases(row: Array | None) -> None:
     """IK-Geo sp_1 (p1, k, p2, θ): our θ for R(k,θ)p1 ≈ p2 equals theirs within 1e-9 mod 2π."""
+    row = _peer_case(row, "sp_1.csv")
     p1, k, p2, theta = row[0:3], row[3:6], row[6:9], row[9]
     assert ang_err(subproblem_1(k, p1, p2), theta) < CASE_TOL
     batch_theta, _ = subproblem_1_batch(k, p1, p2)
@@ -125,9 +137,10 @@ def test_sp1_peer_cases(row: Array) -> None:
 
 
 @pytest.mark.parametrize("row", _peer_rows("sp_2.csv"))
-def test_sp2_peer_cases(row: Array) -> None:
+def test_sp2_peer_cases(row: Array | None) -> None:
     """IK-Geo sp_2 R(k1,θ1)p1 = R(k2,θ2)p2 maps to p = p2, q = p1, (−θ1, θ2); one of our rows
     matches within 1e-9 mod 2π (scalar and batch)."""
+    row = _peer_case(row, "sp_2.csv")
     p1, k1, k2, p2 = row[0:3], row[3:6], row[6:9], row[9:12]
     expected = np.array([-row[12], row[13]])
     thetas = subproblem_2(k1, k2, p2, p1)
