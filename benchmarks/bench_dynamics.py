@@ -2,8 +2,8 @@
 
 Both compute the six slider forces of the same samples (random smooth 6-D motion around
 home); MuJoCo's per sample (``mj_inverse`` plus the constraint solve, the only way it
-gives actuator forces with closed loops). Prints medians and the ratio. Target (issue 3):
-≤ 20 ms for 10,000 samples. Run: ``python -m benchmarks.bench_dynamics``.
+gives actuator forces with closed loops). Prints medians and the ratio. Target: the
+complete model in ≤ 20 ms for 10,000 samples. Run: ``python -m benchmarks.bench_dynamics``.
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 Prints a table of medians with the ratio against a baseline run in the same process: the
 same four-step algorithm written per pose and per chain in a Python loop with 4×4 matrix
 exponentials and the scalar subproblem solvers. Run: ``python benchmarks/bench_kinematics.py``.
-Targets (issue 2): ≤ 5 ms for 10,000 poses, ≥ 200× the baseline, FK ≤ 100 µs per solve.
+Targets: IK + Jacobian ≤ 5 ms for 10,000 poses and ≥ 200× the baseline; FK ≤ 100 µs
+per solve.
 """
 
 from __future__ import annotations
