@@ -43,36 +43,16 @@ Batches have the batch axis first: positions (N, 3), rotations (N, 3, 3), twists
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from control.errors import (
-    InvalidRequestError,
-    LimitViolationError,
-    SingularError,
-    UnreachableError,
-)
+from control.errors import InvalidRequestError, LimitViolationError
 from control.kinematics import inverse_kinematics, require_reachable
 from control.pose import Pose, matrix_from_rpy, rpy_from_matrix
 from control.robot import Robot
-from control.screws import log_so3
-from planner.limits import TOLERANCE
-
-# Private to planner.ptp (which this module may not change): the ruckig solve, its sampling,
-# the [p; φ] → motion map, the time scaling and the replan count. When planner.ptp's
-# replanning loop takes a map of its samples before build_trajectory (see _tool_move), this
-# import and the copy of that loop in _tool_move go away.
-from planner.ptp import (
-    _MAX_REPLANS,
-    MotionLimits,
-    _platform_motion,
-    _sample,
-    _solve,
-    _time_scale,
-    plan_ptp,
-    plan_stop,
-)
+from planner.ptp import MotionLimits, plan_frame_move, plan_ptp, plan_stop
 from planner.trajectory import PlatformState, Trajectory, build_trajectory
 
 Array = NDArray[np.float64]
@@ -376,46 +356,17 @@ def _tool_move(
     dt: float,
     model: str,
 ) -> Trajectory:
-    """The replanning loop of ``planner.ptp._plan`` with the ruckig coordinates those of the
-    tool frame in base, [p_bt; φ] with R_bt = exp(φ) R_bt0, and every sample mapped to the
-    platform before :func:`build_trajectory`."""
-    ts = tool_state(frames, start)
-    x0 = np.concatenate([ts.position, np.zeros(3)])
-    xt = np.concatenate([p_target, log_so3(R_target @ ts.rotation.T)])
-    base = MotionLimits.of(robot, speed)
-    axis = xt[3:]
-    lam = 1.0
-    for attempt in range(_MAX_REPLANS):
-        rk = _solve(x0, ts.twist.copy(), ts.accel.copy(), xt, base.scaled(lam), dt, False)
-        n = round(rk.duration / dt)
-        t = np.round(np.arange(n + 1) * dt, 12)
-        coords = _sample(rk, t)
-        collinear = start.at_rest_now and bool(
-            np.allclose(np.cross(coords[0][:, 3:], axis), 0.0, atol=1e-14)
-        )
-        tool = _platform_motion(*coords, ts.rotation, collinear=collinear)
-        traj = build_trajectory(
-            robot, "ptp", t, *platform_motion(frames, *tool), model=model,
-            info={"time_scale": lam, "replans": attempt},
-        )  # fmt: skip
-        rep = traj.limits
-        if rep.first_unreachable is not None:
-            k = rep.first_unreachable
-            assert traj.ik is not None
-            err = SingularError if not traj.ik.status[k].any() else UnreachableError
-            raise err(
-                f"the tool's straight line leaves the workspace at t = {t[k]:.3f} s: "
-                + "; ".join(rep.unreachable_reasons),
-                sample=k,
-                time=float(t[k]),
-                reasons=list(rep.unreachable_reasons),
-            )
-        if not rep.violations():
-            return traj
-        lam = _time_scale(traj, robot) * lam * (1.0 - 10 * TOLERANCE) ** 3
-    raise LimitViolationError(
-        f"could not keep the limits {traj.limits.violations()} after {_MAX_REPLANS} replans",
-        ratios=traj.limits.ratios,
+    """ptp's move with the ruckig coordinates those of the tool frame in base,
+    [p_bt; φ] with R_bt = exp(φ) R_bt0, and every sample mapped to the platform."""
+    return plan_frame_move(
+        robot,
+        tool_state(frames, start),
+        (p_target, R_target),
+        MotionLimits.of(robot, speed),
+        what="tool's straight line",
+        to_platform=partial(platform_motion, frames),
+        dt=dt,
+        model=model,
     )
 
 

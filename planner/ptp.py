@@ -17,10 +17,16 @@ are then measured on every sample; when one is broken the whole move is slowed b
 uniform time scaling λ (speed × λ, acceleration × λ², jerk × λ³), under which slider
 speeds scale by λ, accelerations and dynamic forces by λ², jerks by λ³, and replanned.
 ruckig's community build ignores position limits; the strokes are checked on the samples.
+
+The coordinates need not be the platform's: :func:`plan_frame_move` plans the move of any
+frame fixed in the platform (a tool frame, :mod:`planner.frames`) and maps each sample to
+the platform before the check; :func:`plan_ptp` and :func:`plan_stop` are that for the
+platform frame itself.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +64,12 @@ _FLOOR = 1e-3
 #: ``calculate`` raises ``ValueError("-101 is not a valid Result.")`` on them.
 _UNNAMED_RESULTS = {-101: "ErrorTrajectoryDuration", -104: "ErrorZeroLimits"}
 _MAX_REPLANS = 8
+
+#: Platform samples from the samples of the frame a move is planned for, all in base
+#: coordinates: (position (N, 3) [m], rotation (N, 3, 3), twist [v; ω] (N, 6) [m/s, rad/s],
+#: acceleration (N, 6) [m/s², rad/s²], jerk (N, 6) [m/s³, rad/s³]) → the same for the
+#: platform, v the velocity of the frame's origin in and of the platform's origin out.
+SampleMap = Callable[[Array, Array, Array, Array, Array], tuple[Array, Array, Array, Array, Array]]
 
 
 @dataclass(frozen=True)
@@ -318,35 +330,63 @@ def plan_ptp(
 def _plan_to(
     robot: Robot, start: PlatformState, target: Pose, speed: float, dt: float, model: str
 ) -> Trajectory:
-    R0 = start.rotation
-    x0 = np.concatenate([start.position, np.zeros(3)])
-    xt = np.concatenate([target.position, log_so3(target.rotation @ R0.T)])
-    return _plan(robot, "ptp", start, x0, xt, MotionLimits.of(robot, speed), dt, model, stop=False)
+    goal = (np.asarray(target.position, dtype=float), target.rotation)
+    return plan_frame_move(
+        robot, start, goal, MotionLimits.of(robot, speed), what="straight line", dt=dt, model=model
+    )
 
 
 def plan_stop(
     robot: Robot, state: PlatformState, *, dt: float = 1e-3, model: str = "complete"
 ) -> Trajectory:
     """The shortest jerk-limited stop from ``state`` within the platform limits."""
-    x0 = np.concatenate([state.position, np.zeros(3)])
-    return _plan(robot, "stop", state, x0, x0, MotionLimits.of(robot), dt, model, stop=True)
+    return plan_frame_move(
+        robot, state, None, MotionLimits.of(robot), what="stop", dt=dt, model=model
+    )
 
 
-def _plan(
+def plan_frame_move(
     robot: Robot,
-    kind: str,
     start: PlatformState,
-    x0: Array,
-    xt: Array,
-    base: MotionLimits,
-    dt: float,
-    model: str,
+    target: tuple[Array, Array] | None,
+    limits: MotionLimits,
     *,
-    stop: bool,
+    what: str,
+    to_platform: SampleMap | None = None,
+    dt: float = 1e-3,
+    model: str = "complete",
 ) -> Trajectory:
+    """The jerk-limited move of one frame fixed in the platform (the platform's own, or a
+    tool frame) to rest at ``target``, or its shortest stop when ``target`` is None,
+    replanned slower until the robot keeps every limit.
+
+    ``start`` is that frame's state in base coordinates at the start: position p0 (3,)
+    [m] of its origin, rotation R0 (3, 3), twist [v0; ω0] and acceleration [a0; ω̇0] (6,)
+    [m/s, rad/s, m/s², rad/s²] of its origin. ``target`` is (p (3,) [m], R (3, 3)) of the
+    frame at the end. ruckig plans the six coordinates x = [p; φ], R(t) = exp(φ(t)) R0
+    (module docstring), from x(0) = [p0; 0], ẋ(0) = [v0; ω0], ẍ(0) = [a0; ω̇0] to rest at
+    [p; log(R R0ᵀ)] within ``limits`` (each norm shared among the coordinates; a stop
+    brakes to zero velocity wherever it ends). ``to_platform`` maps every sample of the
+    frame to the platform's (:data:`SampleMap`; None: the frame is the platform's) before
+    :func:`build_trajectory` checks every limit on every sample; while one is broken the
+    whole move is replanned with the limits scaled by λ (:meth:`MotionLimits.scaled`).
+    Samples t = k·dt [s], k = 0 … round(duration / dt).
+
+    ``what`` names the motion in errors ("the {what} leaves the workspace at t = …").
+    Raises :class:`UnreachableError` / :class:`SingularError` at the first sample outside
+    the workspace, :class:`LimitViolationError` when no replan keeps the limits,
+    :class:`PlanningFailedError` when ruckig fails.
+    """
+    x0 = np.concatenate([start.position, np.zeros(3)])
+    stop = target is None
+    if target is None:
+        xt, kind = x0, "stop"
+    else:
+        p, R = target
+        xt, kind = np.concatenate([p, log_so3(R @ start.rotation.T)]), "ptp"
     lam = 1.0
     for attempt in range(_MAX_REPLANS):
-        rk = _solve(x0, start.twist.copy(), start.accel.copy(), xt, base.scaled(lam), dt, stop)
+        rk = _solve(x0, start.twist.copy(), start.accel.copy(), xt, limits.scaled(lam), dt, stop)
         n = round(rk.duration / dt)
         t = np.round(np.arange(n + 1) * dt, 12)  # no 0.5710000000000001 in replies
         coords = _sample(rk, t)
@@ -357,15 +397,15 @@ def _plan(
             and not stop
             and bool(np.allclose(np.cross(coords[0][:, 3:], axis), 0.0, atol=1e-14))
         )
-        pos, R, tw, ac, jk = _platform_motion(*coords, start.rotation, collinear=collinear)
+        motion = _platform_motion(*coords, start.rotation, collinear=collinear)
+        if to_platform is not None:
+            motion = to_platform(*motion)
         traj = build_trajectory(
-            robot, kind, t, pos, R, tw, ac, jk, model=model,
-            info={"time_scale": lam, "replans": attempt},
-        )  # fmt: skip
+            robot, kind, t, *motion, model=model, info={"time_scale": lam, "replans": attempt}
+        )
         rep = traj.limits
         if rep.first_unreachable is not None:
             k = rep.first_unreachable
-            what = "stop" if stop else "straight line"
             # Only the Jacobian's conditioning fails there: singular, not out of reach.
             assert traj.ik is not None
             err = SingularError if not traj.ik.status[k].any() else UnreachableError
