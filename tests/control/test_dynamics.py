@@ -3,13 +3,10 @@ the bodies' own energies, MuJoCo's inverse dynamics of the same robot, and stati
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from control import InvalidRequestError, inverse_kinematics, load_robot
+from control import InvalidRequestError, inverse_kinematics
 from control.dynamics import (
     SliderFriction,
     complete_inverse_dynamics,
@@ -22,16 +19,10 @@ from control.robot import robot_from_dict
 from control.screws import log_so3, rotation_about_axis
 from control.sim.mujoco_model import inverse_dynamics as mujoco_inverse_dynamics
 from control.sim.mujoco_model import load_mujoco
+from tests.control.default_robot import ROBOT, default_description
 from tests.control.motion import Motion, central_difference, sinusoidal
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-ROBOT = load_robot()
 MJ = load_mujoco(ROBOT)
-DEFAULT = Path(__file__).resolve().parents[2] / "control" / "robots" / "hit6.toml"
 
 
 def _energy(
@@ -169,7 +160,7 @@ def test_statics_balance_gravity_like_mujoco() -> None:
     np.testing.assert_allclose(np.einsum("nji,nj->ni", ik.jacobian, ours), pd.gravity, atol=1e-9)
     # Independent of any model: with (nearly) massless rods and sliders the drives carry
     # exactly the platform's weight, Jᵀτ = [−m g; r_c × (−m g)].
-    raw = tomllib.loads(DEFAULT.read_text())
+    raw = default_description()
     for ch in raw["chain"]:
         ch["rod"]["mass"], ch["slider"]["mass"] = 1e-12, 1e-12
     light = robot_from_dict(raw)

@@ -6,12 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control import UnreachableError, load_robot
+from control import UnreachableError
 from control.dynamics import inverse_dynamics
 from control.feedforward import slider_commands
+from tests.control.default_robot import ROBOT
 from tests.control.motion import central_difference, sinusoidal
-
-ROBOT = load_robot()
 
 
 def _commands(t: np.ndarray, seed: int = 0):

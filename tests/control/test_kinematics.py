@@ -16,13 +16,10 @@ from control import (
     forward_kinematics,
     inverse_kinematics,
     inverse_kinematics_rpy,
-    load_robot,
     matrix_from_rpy,
 )
 from control.screws import exp_so3, exp_twist
-
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
+from tests.control.default_robot import HOME, ROBOT
 
 
 @st.composite

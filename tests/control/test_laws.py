@@ -3,14 +3,12 @@ computed numbers, against the M(x), h(x, ẋ) form, and in closed loop on the Mu
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from control import inverse_kinematics, load_robot
+from control import inverse_kinematics
 from control.dynamics import platform_dynamics
 from control.errors import InvalidRequestError
 from control.laws import (
@@ -24,16 +22,8 @@ from control.laws import (
 from control.robot import Robot, robot_from_dict
 from control.screws import exp_so3, rotation_about_axis
 from control.sim.plant import DriveSamples, MujocoPlant, PlantConfig
+from tests.control.default_robot import HOME_P, HOME_R, ROBOT, default_description
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-ROBOT = load_robot()
-DEFAULT = Path(__file__).resolve().parents[2] / "control" / "robots" / "hit6.toml"
-HOME_P = np.asarray(ROBOT.home.position)
-HOME_R = ROBOT.home.rotation
 DT = 1e-3
 
 
@@ -96,7 +86,7 @@ def test_drive_gains_for_bandwidth_and_validation() -> None:
 def _light_robot() -> Robot:
     """The default geometry with (nearly) massless rods and sliders and the platform's
     centre of mass at its origin, so that Jᵀτ = [m (v̇ − g); I ω̇] at zero twist."""
-    raw = tomllib.loads(DEFAULT.read_text())
+    raw = default_description()
     raw["platform"]["com"] = [0.0, 0.0, 0.0]
     for ch in raw["chain"]:
         ch["rod"]["mass"], ch["slider"]["mass"] = 1e-12, 1e-12

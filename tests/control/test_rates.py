@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control import inverse_kinematics, load_robot
+from control import inverse_kinematics
 from control.rates import chain_rates
 from control.screws import log_so3, rotation_about_axis
+from tests.control.default_robot import ROBOT
 from tests.control.motion import central_difference, sinusoidal
 
-ROBOT = load_robot()
 T = np.linspace(0.0, 2.0, 41)
 
 

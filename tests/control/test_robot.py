@@ -3,7 +3,6 @@ refused with an error that names the field, the value and what was expected."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -13,17 +12,7 @@ import pytest
 from control import RobotDescriptionError, load_robot
 from control.robot import robot_from_dict
 from control.workspace import travel_range
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-DEFAULT = Path(__file__).resolve().parents[2] / "control" / "robots" / "hit6.toml"
-
-
-def _raw() -> dict[str, Any]:
-    return tomllib.loads(DEFAULT.read_text())
+from tests.control.default_robot import default_description
 
 
 def test_default_robot_has_the_papers_numbers() -> None:
@@ -87,7 +76,7 @@ def test_paper_cases_lie_inside_the_workspace_with_margin() -> None:
 )
 def test_bad_field_is_named_with_its_value(path: tuple[Any, ...], value: Any, expect: str) -> None:
     """A wrong type, sign or shape names the field and the value it got."""
-    raw = _raw()
+    raw = default_description()
     node = raw
     for key in path[:-1]:
         node = node[key]
@@ -100,11 +89,11 @@ def test_bad_field_is_named_with_its_value(path: tuple[Any, ...], value: Any, ex
 
 def test_unknown_and_missing_fields_are_refused() -> None:
     """A typo'd field or a missing one is an error, not silently ignored or defaulted."""
-    raw = _raw()
+    raw = default_description()
     raw["platform"]["masss"] = 1.0
     with pytest.raises(RobotDescriptionError, match=r"platform\.masss"):
         robot_from_dict(raw)
-    raw = _raw()
+    raw = default_description()
     del raw["chain"][3]["rod"]
     with pytest.raises(RobotDescriptionError, match=r"chain\[3\]\.rod: missing"):
         robot_from_dict(raw)
@@ -122,7 +111,7 @@ def test_geometric_nonsense_is_refused() -> None:
         ),
     ]
     for edit, text in cases:
-        raw = _raw()
+        raw = default_description()
         edit(raw)
         with pytest.raises(RobotDescriptionError) as err:
             robot_from_dict(raw)

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from control import inverse_kinematics, load_robot, matrix_from_rpy
+from control import inverse_kinematics, matrix_from_rpy
 from control.screws import exp_so3
 from control.sim.mujoco_model import (
     build_mjcf,
@@ -20,8 +20,8 @@ from control.sim.mujoco_model import (
     simulate,
     solve_inverse_dynamics,
 )
+from tests.control.default_robot import HOME, ROBOT
 
-ROBOT = load_robot()
 MR = load_mujoco(ROBOT)
 P0, R0 = ROBOT.g_st0[:3, 3], ROBOT.g_st0[:3, :3]
 H = 1e-5  # [s], central-difference step for joint rates and accelerations
@@ -30,7 +30,7 @@ H = 1e-5  # [s], central-difference step for joint rates and accelerations
 def _random_poses(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """n poses within ±30 mm / ±5° of home."""
     rng = np.random.default_rng(seed)
-    x = np.array([*ROBOT.home.position, *ROBOT.home.rpy]) + rng.uniform(-1, 1, (n, 6)) * [
+    x = HOME + rng.uniform(-1, 1, (n, 6)) * [
         0.03,
         0.03,
         0.03,

@@ -16,7 +16,7 @@ from functools import cache
 import numpy as np
 import pytest
 
-from control import UnreachableError, inverse_kinematics, load_robot, matrix_from_rpy
+from control import UnreachableError, inverse_kinematics, matrix_from_rpy
 from control.dynamics import complete_inverse_dynamics
 from control.errors import InvalidRequestError
 from control.feedforward import slider_commands
@@ -32,11 +32,9 @@ from control.sim.plant import (
     PlantTrace,
     perturbed_robot,
 )
+from tests.control.default_robot import HOME_P, HOME_R, ROBOT
 
-ROBOT = load_robot()
 DT = 1e-3
-HOME_P = np.asarray(ROBOT.home.position)
-HOME_R = ROBOT.home.rotation
 
 #: platform position, rotation, twist, acceleration at times t (any shape (N,))
 MotionFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
