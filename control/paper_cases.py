@@ -4,8 +4,10 @@
    (√(2·0.3/0.2) = 1.732 s; it ends at 0.346 m/s).
 2. A 200 mm lift along +Z from 100 mm below home, from rest at 0.2 m/s² (1.414 s).
 
-The paper's heights (Z = −200 mm and Z = +200 mm) cannot both be measured from one origin
-with 320 mm rods (NOTES.md), so both are placed relative to this robot's home pose.
+The paper gives the sweep at Z = −200 mm and the lift from Z = +200 mm. Those cannot be
+heights from one origin: 400 mm apart, they are more than a platform on 320 mm rods
+travels in Z (the default robot reaches 125 mm below its home and 148 mm above), so both
+cases are placed relative to this robot's home pose instead.
 """
 
 from __future__ import annotations
