@@ -1,6 +1,8 @@
 # Two commands on a fresh machine with Python 3 and make:
 #   make demo   install into .venv and run the main demo
-#   make test   install into .venv (with test extras), lint, type-check and run the suite
+#   make test   install into .venv (with test extras), lint, type-check, build the docs and
+#               run the suite
+#   make docs   build the documentation site into site/ (mkdocs, strict)
 # Installs take the tested versions from constraints.txt; `make lock` refreshes that file
 # (the newest versions pyproject.toml allows, from a fresh venv) and `make test` then
 # tells whether they still pass.
@@ -9,7 +11,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 LOCK_VENV ?= /tmp/prrs-lock-venv
 
-.PHONY: demo test lint bench clean lock
+.PHONY: demo test lint docs bench clean lock
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +43,7 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(BIN)/ruff check control planner service tests benchmarks scripts
 	$(BIN)/mypy
+	$(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python -m pytest
 
 lint: $(VENV)/.installed
@@ -48,8 +51,12 @@ lint: $(VENV)/.installed
 	$(BIN)/ruff format --check control planner service tests benchmarks scripts
 	$(BIN)/mypy
 
+# The documentation site (mkdocs.yml, pages in docs/): broken links and references fail it.
+docs: $(VENV)/.installed
+	$(BIN)/mkdocs build --strict --site-dir site
+
 bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.bench_kinematics
 
 clean:
-	rm -rf $(VENV) $(LOCK_VENV) *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) $(LOCK_VENV) *.egg-info site .pytest_cache .mypy_cache .ruff_cache .hypothesis
