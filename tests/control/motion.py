@@ -1,7 +1,8 @@
 """Smooth analytic platform motions with exact twist and acceleration, for the tests.
 
-Position: home + Σ sinusoids. Orientation: R(t) = Rx(a)·Ry(b)·Rz(c)·R_home (axes fixed in
-the base, applied in that order), so ω and ω̇ follow in closed form from the angle rates.
+:func:`sinusoidal`: position home + Σ sinusoids, orientation R(t) = Rx(a)·Ry(b)·Rz(c)·
+R_home (axes fixed in the base, applied in that order), so ω and ω̇ follow in closed form
+from the angle rates. :func:`quintic`: one rest-to-rest move along a fixed screw.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control.robot import Robot
-from control.screws import rotation_about_axis
+from control.screws import exp_so3, rotation_about_axis
 
 E = np.eye(3)
 
@@ -26,6 +27,10 @@ class Motion:
 
     def __getitem__(self, k: slice) -> Motion:
         return Motion(self.t[k], self.position[k], self.rotation[k], self.twist[k], self.accel[k])
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, rotation, twist, accel), the arguments of ``slider_commands``."""
+        return self.position, self.rotation, self.twist, self.accel
 
 
 def sinusoidal(
@@ -65,6 +70,31 @@ def sinusoidal(
         rotation=R,
         twist=np.concatenate([xd[:, :3], omega], axis=1),
         accel=np.concatenate([xdd[:, :3], alpha], axis=1),
+    )
+
+
+def quintic(
+    robot: Robot,
+    t: np.ndarray,
+    duration: float = 0.5,
+    travel: float = 0.03,
+    angle: float = np.radians(5),
+) -> Motion:
+    """Rest-to-rest quintic s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, τ = t / duration: ``travel`` [m]
+    along each of x, y, z and a rotation vector of ``angle`` [rad] about each base axis,
+    centred on home: p = home + (s − ½) d, R = exp((s − ½) φ) R_home, so the twist is
+    ṡ [d; φ] and the acceleration s̈ [d; φ]. At rest at either end outside [0, duration]."""
+    d, phi = np.full(3, travel), np.full(3, angle)
+    screw = np.concatenate([d, phi])
+    u = np.clip(t / duration, 0.0, 1.0)
+    on = (t >= 0) & (t <= duration)
+    s = u**3 * (10 - 15 * u + 6 * u**2)
+    sd = on * 30 * u**2 * (1 - u) ** 2 / duration
+    sdd = on * 60 * u * (1 - u) * (1 - 2 * u) / duration**2
+    p = np.asarray(robot.home.position) + (s[:, None] - 0.5) * d
+    R = exp_so3((s[:, None] - 0.5) * phi) @ robot.home.rotation
+    return Motion(
+        t=t, position=p, rotation=R, twist=sd[:, None] * screw, accel=sdd[:, None] * screw
     )
 
 

@@ -23,6 +23,7 @@ from control.robot import Robot, robot_from_dict
 from control.screws import exp_so3, rotation_about_axis
 from control.sim.plant import DriveSamples, MujocoPlant, PlantConfig
 from tests.control.default_robot import HOME_P, HOME_R, ROBOT, default_description
+from tests.control.motion import quintic
 
 DT = 1e-3
 
@@ -158,16 +159,9 @@ CT_GAINS = TaskGains.for_bandwidth(20.0)
 
 
 def _move(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The 6-D quintic of test_plant: 30 mm on x, y, z and 5° about each axis in 0.5 s."""
-    d, phi = np.full(3, 0.03), np.full(3, np.radians(5))
-    u = np.clip(t / MOVE_T, 0.0, 1.0)
-    on = (t >= 0) & (t <= MOVE_T)
-    s = u**3 * (10 - 15 * u + 6 * u**2)
-    sd = on * 30 * u**2 * (1 - u) ** 2 / MOVE_T
-    sdd = on * 60 * u * (1 - u) * (1 - 2 * u) / MOVE_T**2
-    screw = np.concatenate([d, phi])
-    p = HOME_P + (s[:, None] - 0.5) * d
-    return p, exp_so3((s[:, None] - 0.5) * phi) @ HOME_R, sd[:, None] * screw, sdd[:, None] * screw
+    """The 6-D quintic the plant's tracking tests use too: 30 mm on x, y, z and 5° about
+    each axis in 0.5 s."""
+    return quintic(ROBOT, t, MOVE_T).arrays()
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from control.dynamics import complete_inverse_dynamics
 from control.errors import InvalidRequestError
 from control.feedforward import slider_commands
 from control.laws import DriveGains
-from control.screws import exp_so3, log_so3
+from control.screws import log_so3
 from control.sim.plant import (
     DriveFaultError,
     DriveSamples,
@@ -33,6 +33,7 @@ from control.sim.plant import (
     perturbed_robot,
 )
 from tests.control.default_robot import HOME_P, HOME_R, ROBOT
+from tests.control.motion import quintic
 
 DT = 1e-3
 
@@ -61,26 +62,11 @@ def _paper(kind: str) -> tuple[float, MotionFn]:
     return float(T), f
 
 
-def _quintic(
-    T: float = 0.5, travel: float = 0.03, angle: float = np.radians(5)
-) -> tuple[float, MotionFn]:
-    """Rest-to-rest quintic s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ over T: 30 mm along each of x, y, z
-    and a rotation vector of 5° about each base axis, centred on home:
-    p = home + (s − ½) d, R = exp((s − ½) φ) R_home, so twist ṡ [d; φ] and accel s̈ [d; φ]."""
-    d, phi = np.full(3, travel), np.full(3, angle)
-    screw = np.concatenate([d, phi])
-
-    def f(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        u = np.clip(t / T, 0.0, 1.0)
-        on = (t >= 0) & (t <= T)
-        s = u**3 * (10 - 15 * u + 6 * u**2)
-        sd = on * 30 * u**2 * (1 - u) ** 2 / T
-        sdd = on * 60 * u * (1 - u) * (1 - 2 * u) / T**2
-        p = HOME_P + (s[:, None] - 0.5) * d
-        R = exp_so3((s[:, None] - 0.5) * phi) @ HOME_R
-        return p, R, sd[:, None] * screw, sdd[:, None] * screw
-
-    return T, f
+def _quintic() -> tuple[float, MotionFn]:
+    """The 6-D quintic of :func:`tests.control.motion.quintic`: 30 mm on x, y, z and 5°
+    about each axis in 0.5 s."""
+    T = 0.5
+    return T, lambda t: quintic(ROBOT, t, T).arrays()
 
 
 MOTIONS: dict[str, Callable[[], tuple[float, MotionFn]]] = {
