@@ -48,12 +48,12 @@ from functools import partial
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from control.errors import InvalidRequestError, LimitViolationError
+from control.errors import InvalidRequestError
 from control.kinematics import inverse_kinematics, require_reachable
 from control.pose import Pose, matrix_from_rpy, rpy_from_matrix
 from control.robot import Robot
-from planner.ptp import MotionLimits, plan_frame_move, plan_ptp, plan_stop
-from planner.trajectory import PlatformState, Trajectory, build_trajectory
+from planner.ptp import MotionLimits, plan_frame_move, plan_or_brake_first, plan_ptp
+from planner.trajectory import PlatformState, Trajectory
 
 Array = NDArray[np.float64]
 
@@ -317,33 +317,13 @@ def plan_ptp_in_frames(
     p_bt, R_bt = tools_in_base(frames, target_tool_in_work.position, target_tool_in_work.rotation)
     p_bp, R_bp = platforms_from_tools_in_base(frames, p_bt, R_bt)
     require_reachable(inverse_kinematics(robot, p_bp, R_bp), what="target")
-    try:
-        return _tool_move(robot, start_state, p_bt[0], R_bt[0], frames, speed, dt, model)
-    except LimitViolationError:
-        if start_state.at_rest_now:
-            raise
-    # As planner.ptp.plan_ptp: brake to rest first when no time scaling of the
-    # synchronized retarget keeps the platform's norm limits.
-    stop = plan_stop(robot, start_state, dt=dt, model=model)
-    move = _tool_move(robot, stop.state(len(stop.t) - 1), p_bt[0], R_bt[0], frames, speed, dt,
-                      model)  # fmt: skip
-    t = np.round(np.concatenate([stop.t, stop.t[-1] + move.t[1:]]), 12)
-
-    def joined(a: Array, b: Array) -> Array:
-        return np.concatenate([a, b[1:]])
-
-    traj = build_trajectory(
-        robot, "ptp", t, joined(stop.position, move.position),
-        joined(stop.rotation, move.rotation), joined(stop.twist, move.twist),
-        joined(stop.accel, move.accel), joined(stop.jerk, move.jerk), model=model,
-        info={**move.info, "via_stop": round(stop.duration, 9)},
-    )  # fmt: skip
-    if traj.limits.violations():
-        raise LimitViolationError(
-            f"could not keep the limits {traj.limits.violations()} even braking first",
-            ratios=traj.limits.ratios,
-        )
-    return traj
+    return plan_or_brake_first(
+        robot,
+        start_state,
+        lambda s: _tool_move(robot, s, p_bt[0], R_bt[0], frames, speed, dt, model),
+        dt=dt,
+        model=model,
+    )
 
 
 def _tool_move(

@@ -297,8 +297,30 @@ def plan_ptp(
     ruckig failure.
     """
     require_reachable(fused.reach(robot, np.array(target.position), target.rotation), what="target")
+    return plan_or_brake_first(
+        robot, start, lambda s: _plan_to(robot, s, target, speed, dt, model), dt=dt, model=model
+    )
+
+
+def plan_or_brake_first(
+    robot: Robot,
+    start: PlatformState,
+    move: Callable[[PlatformState], Trajectory],
+    *,
+    dt: float = 1e-3,
+    model: str = "complete",
+) -> Trajectory:
+    """``move(start)``, or, when that raises :class:`LimitViolationError` from a moving
+    ``start`` (the platform's commanded state, base frame, SI), the platform's
+    :func:`plan_stop` from ``start`` followed by ``move`` from the rest where the stop ends.
+
+    ``move`` plans a ptp move (kind "ptp") from the platform state it is given. The joined
+    trajectory has samples t = k·dt [s]: the stop's, then the move's shifted by the stop's
+    duration (its first sample, the stop's last, once), and ``info["via_stop"]`` = the
+    stop's duration [s]. A start at rest re-raises the error: braking cannot help there.
+    """
     try:
-        return _plan_to(robot, start, target, speed, dt, model)
+        return move(start)
     except LimitViolationError:
         if start.at_rest_now:
             raise
@@ -307,17 +329,17 @@ def plan_ptp(
     # coordinate that the new direction needs too. Then brake to rest on the way and go
     # from there: slower, but continuous and inside every limit.
     stop = plan_stop(robot, start, dt=dt, model=model)
-    move = _plan_to(robot, stop.state(len(stop.t) - 1), target, speed, dt, model)
-    t = np.round(np.concatenate([stop.t, stop.t[-1] + move.t[1:]]), 12)
+    rest = move(stop.state(len(stop.t) - 1))
+    t = np.round(np.concatenate([stop.t, stop.t[-1] + rest.t[1:]]), 12)
 
     def joined(a: Array, b: Array) -> Array:
         return np.concatenate([a, b[1:]])
 
     traj = build_trajectory(
-        robot, "ptp", t, joined(stop.position, move.position),
-        joined(stop.rotation, move.rotation), joined(stop.twist, move.twist),
-        joined(stop.accel, move.accel), joined(stop.jerk, move.jerk), model=model,
-        info={**move.info, "via_stop": round(stop.duration, 9)},
+        robot, "ptp", t, joined(stop.position, rest.position),
+        joined(stop.rotation, rest.rotation), joined(stop.twist, rest.twist),
+        joined(stop.accel, rest.accel), joined(stop.jerk, rest.jerk), model=model,
+        info={**rest.info, "via_stop": round(stop.duration, 9)},
     )  # fmt: skip
     if traj.limits.violations():  # both parts kept them: only rounding could
         raise LimitViolationError(
