@@ -42,19 +42,19 @@ from ruckig import (
 from ruckig import Trajectory as RuckigTrajectory
 
 from control.dynamics import MODELS
-from control.errors import (
-    LimitViolationError,
-    PlanningFailedError,
-    SingularError,
-    UnreachableError,
-)
+from control.errors import LimitViolationError, PlanningFailedError
 from control.kinematics import require_reachable
 from control.pose import Pose
 from control.robot import Robot
 from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner import fused
 from planner.limits import TOLERANCE
-from planner.trajectory import PlatformState, Trajectory, build_trajectory
+from planner.trajectory import (
+    PlatformState,
+    Trajectory,
+    build_trajectory,
+    require_in_workspace,
+)
 
 Array = NDArray[np.float64]
 
@@ -425,20 +425,8 @@ def plan_frame_move(
         traj = build_trajectory(
             robot, kind, t, *motion, model=model, info={"time_scale": lam, "replans": attempt}
         )
-        rep = traj.limits
-        if rep.first_unreachable is not None:
-            k = rep.first_unreachable
-            # Only the Jacobian's conditioning fails there: singular, not out of reach.
-            assert traj.ik is not None
-            err = SingularError if not traj.ik.status[k].any() else UnreachableError
-            raise err(
-                f"the {what} leaves the workspace at t = {t[k]:.3f} s: "
-                + "; ".join(rep.unreachable_reasons),
-                sample=k,
-                time=float(t[k]),
-                reasons=list(rep.unreachable_reasons),
-            )
-        if not rep.violations():
+        require_in_workspace(traj, what)
+        if not traj.limits.violations():
             return traj
         lam = _time_scale(traj, robot) * lam * (1.0 - 10 * TOLERANCE) ** 3
     raise LimitViolationError(

@@ -69,7 +69,12 @@ from planner.frames import (
 )
 from planner.limits import TOLERANCE
 from planner.request import MAX_DURATION, MAX_POSES
-from planner.trajectory import PlatformState, Trajectory, build_trajectory
+from planner.trajectory import (
+    PlatformState,
+    Trajectory,
+    build_trajectory,
+    require_in_workspace,
+)
 
 Array = NDArray[np.float64]
 
@@ -336,18 +341,7 @@ def plan_timed(
         robot, "trajectory", t, *platform_motion(frames, *tool_motion(spline, s, dt, ts.rotation)),
         model=model, info={"poses": len(m)},
     )  # fmt: skip
-    rep = traj.limits
-    if rep.first_unreachable is not None:
-        k = rep.first_unreachable
-        assert traj.ik is not None
-        err = SingularError if not traj.ik.status[k].any() else UnreachableError
-        raise err(
-            f"the timed trajectory leaves the workspace at t = {t[k]:.3f} s: "
-            + "; ".join(rep.unreachable_reasons),
-            sample=k,
-            time=float(t[k]),
-            reasons=list(rep.unreachable_reasons),
-        )
+    require_in_workspace(traj, "timed trajectory")
     violation = limit_violation(robot, traj)
     if violation is not None:
         raise violation

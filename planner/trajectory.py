@@ -4,7 +4,8 @@ slider commands it maps to and the check of every limit on every sample.
 Whatever made the motion (ruckig, toppra + OSQP, a stop), :func:`build_trajectory` maps
 its samples through the inverse kinematics, the chain rates and the dynamics model, then
 measures each limit on each sample (:mod:`planner.limits`). Nothing downstream trusts the
-generator: the samples are the acceptance test.
+generator: the samples are the acceptance test, and :func:`require_in_workspace` is the
+error every planner gives for the first sample the robot cannot take.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from control.dynamics import MODELS
+from control.errors import SingularError, UnreachableError
 from control.kinematics import IKResult, inverse_kinematics
 from control.pose import Pose, rpy_from_matrix
 from control.rates import ChainRates, chain_rates
@@ -171,4 +173,31 @@ def build_trajectory(
         limits=report,
         model=model,
         info=dict(info or {}),
+    )
+
+
+def require_in_workspace(traj: Trajectory, what: str) -> None:
+    """Return when the robot can take every sample of ``traj``, else raise for the first
+    sample k it cannot (``traj.limits.first_unreachable``).
+
+    :class:`SingularError` when every chain reaches that pose and only the Jacobian's
+    conditioning fails there, :class:`UnreachableError` otherwise. The message is "the
+    {what} leaves the workspace at t = t_k s: " and the per-chain reasons; ``details``:
+    ``sample`` k, ``time`` t_k [s] and ``reasons`` (list of str). ``traj`` must still carry
+    its inverse kinematics (fresh from :func:`build_trajectory`).
+    """
+    rep = traj.limits
+    k = rep.first_unreachable
+    if k is None:
+        return
+    assert traj.ik is not None
+    # No chain at fault there, only the conditioning: singular, not out of reach.
+    err = SingularError if not traj.ik.status[k].any() else UnreachableError
+    t = traj.t
+    raise err(
+        f"the {what} leaves the workspace at t = {t[k]:.3f} s: "
+        + "; ".join(rep.unreachable_reasons),
+        sample=k,
+        time=float(t[k]),
+        reasons=list(rep.unreachable_reasons),
     )
