@@ -29,6 +29,23 @@ nav:
   - Reliability: reliability.md
   - Deployment: deploy.md
   - Command line: cli.md
+  - API reference:
+      - api/index.md
+      - control: api/control.md
+      - control.kinematics: api/kinematics.md
+      - control.dynamics: api/dynamics.md
+      - control.workspace: api/workspace.md
+      - control.pose: api/pose.md
+      - control.errors: api/errors.md
+      - planner.plan: api/plan.md
+      - planner.request: api/request.md
+      - planner.trajectory: api/trajectory.md
+      - planner.frames: api/frames.md
+      - service.client: api/client.md
+      - service.testing: api/testing.md
+      - service.protocol: api/protocol.md
+      - service.recording: api/recording.md
+
 validation:
   nav:
     omitted_files: warn

@@ -10,7 +10,9 @@ docstring, this extension rewrites:
   so a reference to an undocumented helper never fails the strict build;
 - ``.. math::`` directives (on one line or as an indented block) into display math for
   pymdownx.arithmatex, and ``:math:`x` `` into inline math;
-- a paragraph ending in ``::`` and the indented block after it into a fenced code block.
+- a paragraph ending in ``::`` and the indented block after it into a fenced code block;
+- an aligned list of ``name: text`` lines (two or more, continuation lines indented under
+  the text) into a bulleted list, so that Markdown does not run them into one paragraph.
 
 Loaded by mkdocs.yml (``extensions: [docs/griffe_rst.py:RstMarkup]``); nothing else uses it.
 """
@@ -24,11 +26,10 @@ from typing import Any
 
 import griffe
 
-_ROLE = re.compile(
-    r":(?:py:)?(class|func|meth|attr|mod|data|obj|exc|const):`(?P<body>[^`]+)`"
-)
+_ROLE = re.compile(r":(?:py:)?(class|func|meth|attr|mod|data|obj|exc|const):`(?P<body>[^`]+)`")
 _MATH_ROLE = re.compile(r":math:`(?P<tex>[^`]+)`")
 _MATH = re.compile(r"^(?P<indent>[ \t]*)\.\. math::[ \t]*(?P<first>.*)$")
+_FIELD = re.compile(r"^(?P<indent> *)(?P<name>[A-Za-z_][\w.]*):(?P<gap> +)(?P<text>\S.*)$")
 
 
 class RstMarkup(griffe.Extension):
@@ -52,7 +53,7 @@ def _walk(obj: griffe.Object, seen: set[str]) -> None:
 
 def rewrite(text: str, obj: griffe.Object | None = None) -> str:
     """The docstring ``text`` of ``obj`` in the Markdown mkdocstrings renders."""
-    text = _literal_blocks(_math_blocks(text))
+    text = _field_lists(_literal_blocks(_math_blocks(text)))
     text = _MATH_ROLE.sub(lambda m: rf"\({m['tex']}\)", text)
     return _ROLE.sub(lambda m: _reference(m["body"], obj), text)
 
@@ -104,8 +105,8 @@ def _math_blocks(text: str) -> str:
         body = [m["first"]] if m["first"].strip() else []
         i += 1
         while i < len(lines) and (
-            not lines[i].strip() and not body
-            or lines[i].strip() and len(lines[i]) - len(lines[i].lstrip()) > indent
+            (not lines[i].strip() and not body)
+            or (lines[i].strip() and len(lines[i]) - len(lines[i].lstrip()) > indent)
         ):
             if lines[i].strip():
                 body.append(lines[i].strip())
@@ -146,7 +147,52 @@ def _literal_blocks(text: str) -> str:
             continue
         pad = " " * indent
         out += [pad + stripped + (":" if stripped else ""), ""]
-        out += [pad + "```python", *(pad + b for b in textwrap.dedent("\n".join(block)).split("\n")),
-                pad + "```", ""]
+        code = textwrap.dedent("\n".join(block)).split("\n")
+        out += [pad + "```python", *(pad + b for b in code), pad + "```", ""]
         i = k
+    return "\n".join(out)
+
+
+def _field_lists(text: str) -> str:
+    """Runs of two or more ``name: text`` lines at one indentation (each item's wrapped
+    lines indented deeper) as a Markdown list: ``- `name`: text``."""
+    lines = text.split("\n")
+    out: list[str] = []
+    i = 0
+    fenced = False
+    while i < len(lines):
+        if lines[i].lstrip().startswith("```"):
+            fenced = not fenced
+        if fenced or lines[i].lstrip().startswith("```"):
+            out.append(lines[i])
+            i += 1
+            continue
+        items: list[tuple[str, list[str]]] = []
+        j = i
+        indent = None
+        while j < len(lines):
+            m = _FIELD.match(lines[j])
+            if not m or (indent is not None and m["indent"] != indent):
+                break
+            indent = m["indent"]
+            body = [m["text"]]
+            j += 1
+            while (
+                j < len(lines)
+                and lines[j].strip()
+                and (len(lines[j]) - len(lines[j].lstrip()) > len(indent))
+            ):
+                body.append(lines[j].strip())
+                j += 1
+            items.append((m["name"], body))
+        if len(items) < 2 or indent is None:
+            out.append(lines[i])
+            i += 1
+            continue
+        if out and out[-1].strip():
+            out.append("")
+        out += [f"{indent}- `{name}`: {' '.join(body)}" for name, body in items]
+        if j < len(lines) and lines[j].strip():
+            out.append("")
+        i = j
     return "\n".join(out)
