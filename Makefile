@@ -43,7 +43,7 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(BIN)/ruff check control planner service tests benchmarks scripts
 	$(BIN)/mypy
-	$(BIN)/mkdocs build --strict --quiet
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python -m pytest
 
 lint: $(VENV)/.installed
@@ -53,7 +53,7 @@ lint: $(VENV)/.installed
 
 # The documentation site (mkdocs.yml, pages in docs/): broken links and references fail it.
 docs: $(VENV)/.installed
-	$(BIN)/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 bench: $(VENV)/.installed
 	$(BIN)/python -m benchmarks.bench_kinematics
