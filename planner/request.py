@@ -206,13 +206,7 @@ def parse_request(body: bytes | str | dict[str, Any], *, allow_start: bool = Tru
     elif kind == "trajectory":
         times, poses = _timed(d)
     else:
-        w = d.get("waypoints")
-        if not isinstance(w, list) or not 1 <= len(w) <= MAX_WAYPOINTS:
-            raise InvalidRequestError(
-                f"waypoints: expected an array of 1 to {MAX_WAYPOINTS} poses, got "
-                + (f"{len(w)}" if isinstance(w, list) else describe(w)),
-                field="waypoints",
-            )
+        w = _array(d, "waypoints", 1, MAX_WAYPOINTS, "poses")
         waypoints = tuple(Pose.from_dict(p, f"waypoints[{i}]") for i, p in enumerate(w))
     return MotionRequest(kind, target, waypoints, speed, tag, start, tool, work,
                          relative, times, poses)  # fmt: skip
@@ -231,24 +225,26 @@ def _timed(d: dict[str, Any]) -> tuple[tuple[float, ...], tuple[Pose, ...]]:
     """A trajectory's ``times`` and ``poses``: as many of each, 2 to :data:`MAX_POSES`,
     times in [0, :data:`MAX_DURATION`] s and poses (the grid, t0 = 0 and the order are
     checked by :func:`planner.timed.grid_indices` when it is planned)."""
-    t = d.get("times")
-    if not isinstance(t, list) or not 2 <= len(t) <= MAX_POSES:
-        raise InvalidRequestError(
-            f"times: expected an array of 2 to {MAX_POSES} times [s], got "
-            + (f"{len(t)}" if isinstance(t, list) else describe(t)),
-            field="times",
-        )
+    t = _array(d, "times", 2, MAX_POSES, "times [s]")
     times = tuple(number_in_range(x, 0.0, MAX_DURATION, f"times[{i}]", unit="s")
                   for i, x in enumerate(t))  # fmt: skip
-    p = d.get("poses")
-    if not isinstance(p, list) or len(p) != len(t):
-        raise InvalidRequestError(
-            f"poses: expected an array of {len(t)} poses (one per time), got "
-            + (f"{len(p)}" if isinstance(p, list) else describe(p)),
-            field="poses",
-        )
+    p = _array(d, "poses", len(t), len(t), "poses (one per time)")
     poses = tuple(_plain_pose(x) or Pose.from_dict(x, f"poses[{i}]") for i, x in enumerate(p))
     return times, poses
+
+
+def _array(d: dict[str, Any], name: str, lo: int, hi: int, items: str) -> list[Any]:
+    """``d[name]`` when it is an array of ``lo`` to ``hi`` entries, else the invalid
+    request naming ``name`` that says how many ``items`` it takes and what it got."""
+    v = d.get(name)
+    if not isinstance(v, list) or not lo <= len(v) <= hi:
+        count = f"{lo}" if lo == hi else f"{lo} to {hi}"
+        raise InvalidRequestError(
+            f"{name}: expected an array of {count} {items}, got "
+            + (f"{len(v)}" if isinstance(v, list) else describe(v)),
+            field=name,
+        )
+    return v
 
 
 def _plain_pose(x: Any) -> Pose | None:
