@@ -31,7 +31,7 @@ from planner.frames import (
 from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp
 from planner.trajectory import PlatformState
-from tests.planner.geometry import (
+from tests.geometry import (
     angle_between,
     fk_hom,
     hom,

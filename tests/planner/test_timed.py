@@ -1,7 +1,7 @@
 """Timed trajectories: the given poses at the given times, C² and at rest at the end, every
 limit checked on every sample and named with its time when broken, bad input refused.
 
-The checks compose frames with the test's own numpy (``tests/planner/geometry.py``) and use the
+The checks compose frames with the test's own numpy (``tests/geometry.py``) and use the
 inverse and forward kinematics of ``control`` as the reference.
 """
 
@@ -28,7 +28,7 @@ from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp
 from planner.timed import MAX_POSES, grid_indices, interpolate, limit_violation, plan_timed
 from planner.trajectory import PlatformState
-from tests.planner.geometry import (
+from tests.geometry import (
     angle_between,
     exp_rotvec,
     fk_hom,

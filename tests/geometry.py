@@ -1,6 +1,6 @@
-"""The frame tests' own geometry: elementary rotations and 4×4 homogeneous transforms in
-plain numpy, independent of ``planner.frames`` and ``control.pose``, and the forward
-kinematics of commanded sliders as 4×4 transforms."""
+"""The tests' own geometry, for the planner's and the service's alike: elementary rotations
+and 4×4 homogeneous transforms in plain numpy, independent of ``planner.frames`` and
+``control.pose``, and the forward kinematics of commanded sliders as 4×4 transforms."""
 
 from __future__ import annotations
 
