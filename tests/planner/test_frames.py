@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control import UnreachableError, load_robot
+from control import UnreachableError
 from control.pose import Pose
 from control.screws import exp_so3
 from planner.frames import (
@@ -41,11 +41,7 @@ from tests.geometry import (
     rotvec_of,
     rpy_of,
 )
-
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
-DT = 1e-3
-
+from tests.planner.common import BRAKE_FIRST_START, BRAKE_FIRST_TARGET, HOME, ROBOT
 
 # --- strategies --------------------------------------------------------------------------
 
@@ -342,23 +338,11 @@ def test_an_unreachable_tool_target_names_the_target() -> None:
 
 
 def test_a_retarget_no_time_scaling_can_fix_brakes_first_in_frames_too() -> None:
-    """test_ptp's state whose synchronized retarget breaks the platform acceleration norm
-    for every time scale, with the pivot 50 mm below the platform: the platform brakes to
-    rest first, then the tool moves; the plan starts in the state, keeps every limit and
-    puts the tool on target."""
-    rot0 = exp_so3(np.array([-0.05819769450472964, -0.008987066964791394, 0.00239000272906034]))
-    start = PlatformState(
-        np.array([-0.009921878944173011, -0.012748549718512275, -0.15049809999252972]),
-        rot0,
-        np.array([-0.0684352643956915, 0.49177286390193176, -0.051640304189498304,
-                  -0.033670571403234796, 0.3285575190199173, 0.37925434084320353]),
-        np.array([-0.024676671390100796, 0.1773254983119601, -0.018620675001722126,
-                  -0.012141074245442099, 0.11847263251183904, 0.13675310272997532]),
-    )  # fmt: skip
-    platform_target = Pose(
-        (-0.02562225674026245, -0.08754537948240647, -0.16364762054361748),
-        (-0.06434906741583855, -0.0031127493632762404, -0.07105315507115384),
-    )
+    """The state whose synchronized retarget breaks the platform acceleration norm for
+    every time scale (``BRAKE_FIRST_START``, test_ptp's), with the pivot 50 mm below the
+    platform: the platform brakes to rest first, then the tool moves; the plan starts in
+    the state, keeps every limit and puts the tool on target."""
+    start, platform_target = BRAKE_FIRST_START, BRAKE_FIRST_TARGET
     fr = Frames(tool=Pose((0.0, 0.0, -0.05)))
     traj = plan_ptp_in_frames(ROBOT, start, tool_pose(fr, platform_target), fr)
     assert float(traj.info["via_stop"]) > 0

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control import Pose, load_robot
+from control import Pose
 from control.dynamics import complete_inverse_dynamics
 from control.kinematics import inverse_kinematics
 from control.pose import matrix_from_rpy
@@ -15,9 +15,7 @@ from control.rates import chain_rates
 from planner import fused, trajectory
 from planner.limits import slider_jerk
 from planner.trajectory import build_trajectory
-
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
+from tests.planner.common import HOME, ROBOT
 
 pytestmark = pytest.mark.skipif(not fused.available(), reason="numba missing or disabled")
 

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from control import inverse_kinematics, load_robot
+from control import inverse_kinematics
 from control.dynamics import MODELS
 from control.errors import (
     InvalidRequestError,
@@ -36,10 +36,7 @@ from planner.path import (
 )
 from planner.ptp import plan_ptp
 from planner.trajectory import PlatformState
-
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
-DT = 1e-3
+from tests.planner.common import DT, HOME, ROBOT, with_limits
 
 
 def pose(
@@ -54,13 +51,6 @@ def pose(
 def y_sweep() -> list[Pose]:
     """The paper's case 1 as a path: −150 → +150 mm in Y at home height."""
     return [pose(-0.15), pose(0.15)]
-
-
-def with_limits(robot: Robot, **slider: float) -> Robot:
-    lim = robot.limits
-    return dataclasses.replace(
-        robot, limits=dataclasses.replace(lim, slider=dataclasses.replace(lim.slider, **slider))
-    )
 
 
 def check_plan(plan: PathPlan, waypoints: list[Pose], robot: Robot = ROBOT) -> None:
@@ -326,7 +316,7 @@ def test_force_limit_binds_and_holds() -> None:
     static, peak = float(np.abs(tau_g).max()), float(np.abs(free.tau_ff).max())
     assert peak > 1.2 * static
     limit = static + 0.5 * (peak - static)
-    robot = with_limits(fast, force=limit)
+    robot = with_limits(fast, "slider", force=limit)
     plan = plan_path_detailed(robot, wps)
     check_plan(plan, wps, robot)
     assert plan.trajectory.limits.ratios["slider_force"] > 0.99
@@ -335,7 +325,7 @@ def test_force_limit_binds_and_holds() -> None:
 
 def test_slider_speed_limit_binds_and_holds() -> None:
     """A slider speed limit below what the platform limits allow binds on every sample."""
-    robot = with_limits(ROBOT, velocity=0.15)
+    robot = with_limits(ROBOT, "slider", velocity=0.15)
     wps = y_sweep()
     plan = plan_path_detailed(robot, wps)
     check_plan(plan, wps, robot)
@@ -345,7 +335,7 @@ def test_slider_speed_limit_binds_and_holds() -> None:
 def test_gravity_over_the_force_limit_is_a_limit_violation() -> None:
     """When holding the platform still takes more than a slider's force, no speed helps:
     LimitViolationError naming the slider and where."""
-    robot = with_limits(ROBOT, force=5.0)
+    robot = with_limits(ROBOT, "slider", force=5.0)
     with pytest.raises(LimitViolationError) as exc:
         plan_path(robot, y_sweep())
     assert exc.value.code == "limit_violation" and "slider" in exc.value.details

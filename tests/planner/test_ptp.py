@@ -17,21 +17,24 @@ from control import (
     Pose,
     SingularError,
     UnreachableError,
-    load_robot,
 )
 from control.robot import robot_from_dict
 from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp, plan_stop
 from planner.trajectory import PlatformState
+from tests.planner.common import (
+    BRAKE_FIRST_START,
+    BRAKE_FIRST_TARGET,
+    DT,
+    HOME,
+    ROBOT,
+    assert_continuous,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
-
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
-DT = 1e-3
 
 
 @st.composite
@@ -46,17 +49,6 @@ def targets(draw: st.DrawFn) -> Pose:
     return Pose.from_array(x)
 
 
-def _continuous(traj, robot=ROBOT) -> None:
-    """Position, velocity and acceleration change by at most limit × dt between samples."""
-    sl = robot.limits.slider
-    slack = 1 + 1e-6
-    if len(traj.t) < 2:  # a move of zero length is one sample at rest
-        return
-    assert np.abs(np.diff(traj.q, axis=0)).max() <= sl.velocity * DT * slack
-    assert np.abs(np.diff(traj.qd, axis=0)).max() <= sl.acceleration * DT * slack
-    assert np.abs(np.diff(traj.qdd, axis=0)).max() <= sl.jerk * DT * slack
-
-
 @settings(max_examples=25, deadline=None)
 @given(targets(), targets())
 def test_moves_keep_every_limit_and_end_at_rest_on_target(a: Pose, b: Pose) -> None:
@@ -64,7 +56,7 @@ def test_moves_keep_every_limit_and_end_at_rest_on_target(a: Pose, b: Pose) -> N
     traj = plan_ptp(ROBOT, PlatformState.at_rest(a), b)
     assert traj.limits.ok, traj.limits.violations()
     assert max(traj.limits.ratios.values()) <= 1 + TOLERANCE
-    _continuous(traj)
+    assert_continuous(traj)
     np.testing.assert_allclose(traj.position[-1], b.position, atol=1e-12)
     np.testing.assert_allclose(traj.rotation[-1], b.rotation, atol=1e-12)
     assert np.abs(traj.twist[-1]).max() < 1e-12 and np.abs(traj.accel[-1]).max() < 1e-9
@@ -115,21 +107,7 @@ def test_a_retarget_no_time_scaling_can_fix_brakes_first_and_keeps_every_limit()
     synchronized retarget breaks the platform acceleration norm for every time scale (the
     start's own acceleration fills y's share); the planner brakes to rest on the way and
     goes from there: it starts exactly in the state, keeps every limit, ends on target."""
-    from control.screws import exp_so3
-
-    rot = exp_so3(np.array([[-0.05819769450472964, -0.008987066964791394, 0.00239000272906034]]))
-    start = PlatformState(
-        np.array([-0.009921878944173011, -0.012748549718512275, -0.15049809999252972]),
-        rot[0],
-        np.array([-0.0684352643956915, 0.49177286390193176, -0.051640304189498304,
-                  -0.033670571403234796, 0.3285575190199173, 0.37925434084320353]),
-        np.array([-0.024676671390100796, 0.1773254983119601, -0.018620675001722126,
-                  -0.012141074245442099, 0.11847263251183904, 0.13675310272997532]),
-    )  # fmt: skip
-    target = Pose(
-        (-0.02562225674026245, -0.08754537948240647, -0.16364762054361748),
-        (-0.06434906741583855, -0.0031127493632762404, -0.07105315507115384),
-    )
+    start, target = BRAKE_FIRST_START, BRAKE_FIRST_TARGET
     traj = plan_ptp(ROBOT, start, target)
     assert traj.info["via_stop"] > 0
     assert traj.limits.ok, traj.limits.violations()

@@ -7,8 +7,6 @@ inverse and forward kinematics of ``control`` as the reference.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -19,10 +17,8 @@ from control import (
     LimitViolationError,
     UnreachableError,
     inverse_kinematics,
-    load_robot,
 )
 from control.pose import Pose
-from control.robot import Robot
 from planner.frames import Frames
 from planner.limits import TOLERANCE
 from planner.ptp import plan_ptp
@@ -37,10 +33,8 @@ from tests.geometry import (
     rpy_of,
     tool_of_platform,
 )
+from tests.planner.common import DT, HOME, ROBOT, assert_continuous, with_limits
 
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
-DT = 1e-3
 FRAMES = Frames(
     tool=Pose((0.03, 0.02, -0.06), (0.1, 0.0, -0.4)),
     work=Pose((-0.2, 0.1, 0.0), (0.0, 0.02, 0.7)),
@@ -68,23 +62,6 @@ def timed_poses(
         R = exp_rotvec(o[3:]) @ g0[:3, :3]
         gs.append(hom(g0[:3, 3] + o[:3], R))
     return pose_rows(gs), np.array([platform_of_tool(fr.tool, fr.work, g) for g in gs])
-
-
-def with_platform_limits(robot: Robot, **platform: float) -> Robot:
-    lim = robot.limits
-    return dataclasses.replace(
-        robot,
-        limits=dataclasses.replace(lim, platform=dataclasses.replace(lim.platform, **platform)),
-    )
-
-
-def assert_continuous(traj, robot: Robot = ROBOT) -> None:
-    """No sample-to-sample jump in q, q̇, q̈ beyond the next derivative's limit × dt."""
-    sl = robot.limits.slider
-    grow = (1 + TOLERANCE) * DT
-    assert np.abs(np.diff(traj.q, axis=0)).max() <= sl.velocity * grow
-    assert np.abs(np.diff(traj.qd, axis=0)).max() <= sl.acceleration * grow
-    assert np.abs(np.diff(traj.qdd, axis=0)).max() <= sl.jerk * grow
 
 
 @st.composite
@@ -212,7 +189,7 @@ def test_a_too_fast_trajectory_names_the_limit_and_the_time() -> None:
     poses, _ = timed_poses(Frames(), np.array([[0, 0, 0, 0, 0, 0], [0, 0.03, 0, 0, 0, 0]]))
     ok = plan_timed(ROBOT, START, times, poses)
     speed = np.linalg.norm(ok.twist[:, :3], axis=1)
-    slow = with_platform_limits(ROBOT, velocity=0.8 * float(speed.max()))
+    slow = with_limits(ROBOT, "platform", velocity=0.8 * float(speed.max()))
     with pytest.raises(LimitViolationError, match=r"platform_velocity at t = 0\.\d{3} s") as e:
         plan_timed(slow, START, times, poses)
     err = e.value
