@@ -4,10 +4,10 @@ planners' speed as ratios to baselines measured in the same process.
 On a fixed suite of 6-D waypoint paths (the paper's two cases as 2-waypoint paths):
 
 (a) our jerk-limited duration against toppra's time-optimal duration *without* jerk limits
-    under the same other limits (``info["toppra_duration"]``; target ≤ 1.2×, or no worse
-    than the figure before issue 14 where that was already over). For a 2-waypoint path
-    the exact jerk-limited optimum of the straight line is known too (one ruckig move):
-    the ratio to toppra that no jerk-limited planner can beat;
+    under the same other limits (``info["toppra_duration"]``; target ≤ 1.2×, or, where
+    that was already over, no longer than before the planner was made faster). For a
+    2-waypoint path the exact jerk-limited optimum of the straight line is known too (one
+    ruckig move): the ratio to toppra that no jerk-limited planner can beat;
 (b) against one ruckig move per segment, stopping at every waypoint (target: ours ≥ 25 %
     shorter on multi-waypoint paths);
 (c) planning time, each as a ratio to a baseline timed alternately with it (medians):
@@ -18,9 +18,9 @@ On a fixed suite of 6-D waypoint paths (the paper's two cases as 2-waypoint path
     - a 2 s point-to-point move through ``plan_ptp`` (ruckig, mapping and checking every
       1 ms sample) against **plain numpy sliders and Jacobian** of as many poses, written
       here independently of ``control/`` (target ≤ 3×).
-(d) the check planner under issue 9's soak load, in process and without zenoh (the
-    service's own 50-client run is ``benchmarks.bench_load``): reply p99 and ``busy``
-    refusals (see ``service.planning``).
+(d) the check planner under the load it must bear (50 clients, each a ptp check every
+    0.5 s), in process and without zenoh (the service's own 50-client run is
+    ``benchmarks.bench_load``): reply p99 and ``busy`` refusals (see ``service.planning``).
 Every sample of every plan keeps every limit (asserted).
 
 Run: ``python -m benchmarks.bench_planner [--repeat N] [--no-checks]``.
@@ -92,7 +92,8 @@ def suite(robot: Robot) -> dict[str, list[Pose]]:
     return {name: _poses(robot, w) for name, w in paths.items()}
 
 
-#: Durations [s] before issue 14 (the bar "no worse than today" where 1.2× toppra was over).
+#: Durations [s] the planner gave before it was made faster: where 1.2× toppra was already
+#: over then, a faster planner may not make the path any longer than this.
 BEFORE = {
     "paper 1: Y sweep -150 -> +150": 0.952,
     "paper 2: Z lift 200 (from -100)": 0.752,
@@ -233,7 +234,7 @@ def stages(robot: Robot, wps: list[Pose], repeat: int) -> dict[str, float]:
 
 
 def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> list[str]:
-    """(d) The check planner under issue 9's soak load, without zenoh: ``clients`` threads
+    """(d) The check planner under the load it must bear, without zenoh: ``clients`` threads
     each sending ``queries`` ptp checks (five targets) every 0.5 s to one
     ``service.planning.PlannerProcess``, from rest (identical checks: shared and cached)
     and from a moving state (every start state different: all planned, the queue bounded).
