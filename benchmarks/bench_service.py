@@ -1,4 +1,4 @@
-"""Benchmark: the motion service in real processes on loopback (service/launch.py).
+"""Benchmark: the motion service in real processes on loopback (service.stack.launch).
 
 1. Reply latency of accepted point-to-point requests, planning included: p50 / p99 over
    ``--requests`` requests (each replaces the previous motion). Target: p99 ≤ 20 ms.

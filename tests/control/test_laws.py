@@ -3,14 +3,12 @@ computed numbers, against the M(x), h(x, ẋ) form, and in closed loop on the Mu
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from control import inverse_kinematics, load_robot
+from control import inverse_kinematics
 from control.dynamics import platform_dynamics
 from control.errors import InvalidRequestError
 from control.laws import (
@@ -24,16 +22,9 @@ from control.laws import (
 from control.robot import Robot, robot_from_dict
 from control.screws import exp_so3, rotation_about_axis
 from control.sim.plant import DriveSamples, MujocoPlant, PlantConfig
+from tests.control.default_robot import HOME_P, HOME_R, ROBOT, default_description
+from tests.control.motion import quintic
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-ROBOT = load_robot()
-DEFAULT = Path(__file__).resolve().parents[2] / "control" / "robots" / "hit6.toml"
-HOME_P = np.asarray(ROBOT.home.position)
-HOME_R = ROBOT.home.rotation
 DT = 1e-3
 
 
@@ -96,7 +87,7 @@ def test_drive_gains_for_bandwidth_and_validation() -> None:
 def _light_robot() -> Robot:
     """The default geometry with (nearly) massless rods and sliders and the platform's
     centre of mass at its origin, so that Jᵀτ = [m (v̇ − g); I ω̇] at zero twist."""
-    raw = tomllib.loads(DEFAULT.read_text())
+    raw = default_description()
     raw["platform"]["com"] = [0.0, 0.0, 0.0]
     for ch in raw["chain"]:
         ch["rod"]["mass"], ch["slider"]["mass"] = 1e-12, 1e-12
@@ -168,16 +159,9 @@ CT_GAINS = TaskGains.for_bandwidth(20.0)
 
 
 def _move(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The 6-D quintic of test_plant: 30 mm on x, y, z and 5° about each axis in 0.5 s."""
-    d, phi = np.full(3, 0.03), np.full(3, np.radians(5))
-    u = np.clip(t / MOVE_T, 0.0, 1.0)
-    on = (t >= 0) & (t <= MOVE_T)
-    s = u**3 * (10 - 15 * u + 6 * u**2)
-    sd = on * 30 * u**2 * (1 - u) ** 2 / MOVE_T
-    sdd = on * 60 * u * (1 - u) * (1 - 2 * u) / MOVE_T**2
-    screw = np.concatenate([d, phi])
-    p = HOME_P + (s[:, None] - 0.5) * d
-    return p, exp_so3((s[:, None] - 0.5) * phi) @ HOME_R, sd[:, None] * screw, sdd[:, None] * screw
+    """The 6-D quintic the plant's tracking tests use too: 30 mm on x, y, z and 5° about
+    each axis in 0.5 s."""
+    return quintic(ROBOT, t, MOVE_T).arrays()
 
 
 @dataclass(frozen=True)

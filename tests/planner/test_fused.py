@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from control import Pose, load_robot
+from control import Pose
 from control.dynamics import complete_inverse_dynamics
 from control.kinematics import inverse_kinematics
 from control.pose import matrix_from_rpy
@@ -15,9 +15,7 @@ from control.rates import chain_rates
 from planner import fused, trajectory
 from planner.limits import slider_jerk
 from planner.trajectory import build_trajectory
-
-ROBOT = load_robot()
-HOME = np.array([*ROBOT.home.position, *ROBOT.home.rpy])
+from tests.planner.common import HOME, ROBOT
 
 pytestmark = pytest.mark.skipif(not fused.available(), reason="numba missing or disabled")
 
@@ -49,7 +47,7 @@ def test_kernel_matches_numpy(seed: int, spread: float, gravity: bool) -> None:
     assert ok.any()
     _close(m.ik.sliders, ik.sliders)
     _close(m.ik.jacobian, ik.jacobian)
-    _close(m.ik._rod_x, ik._rod_x)
+    _close(m.ik.rod_x, ik.rod_x)
     _close(m.qd[ok], rates.qd[ok])
     _close(m.qdd[ok], rates.qdd[ok])
     _close(m.qddd[ok], slider_jerk(ik, rates, tw, ac, jk)[ok])
