@@ -84,6 +84,35 @@ class IKResult:
     _robot: Robot
     _conditioned: NDArray[np.bool_] | None = None  # when the caller has measured it already
 
+    @classmethod
+    def without_joints(
+        cls,
+        robot: Robot,
+        position: Array,
+        rotation: Array,
+        sliders: Array,
+        status: NDArray[np.uint8],
+        jacobian: Array,
+        rod_x: Array,
+        conditioned: NDArray[np.bool_],
+    ) -> IKResult:
+        """The result of a producer that solved only the sliders, the status, the Jacobian
+        and its conditioning (the planner's compiled kernel, :mod:`planner.fused`): the
+        passive joints are solved on first use of :attr:`joints`. Shapes as the fields'."""
+        return cls(
+            sliders=sliders,
+            _joints=None,
+            status=status,
+            jacobian=jacobian,
+            scale=robot.characteristic_length,
+            max_condition=robot.limits.joints.max_condition,
+            position=position,
+            rotation=rotation,
+            rod_x=rod_x,
+            _robot=robot,
+            _conditioned=conditioned,
+        )
+
     @cached_property
     def joints(self) -> Array:
         """(N, 6, 6) θ1…θ6 of every chain. A producer that needs only the sliders, the

@@ -455,19 +455,7 @@ def map_samples(
         Js[..., 3:] /= robot.characteristic_length
         s = np.linalg.svd(Js, compute_uv=False)
         ok[unsure] = s[:, 0] <= robot.limits.joints.max_condition * s[:, -1]
-    ik = IKResult(
-        sliders=sliders,
-        _joints=None,  # solved on first use
-        status=status,
-        jacobian=jac,
-        scale=robot.characteristic_length,
-        max_condition=robot.limits.joints.max_condition,
-        position=p,
-        rotation=R,
-        rod_x=rod_x,
-        _robot=robot,
-        _conditioned=ok,
-    )
+    ik = IKResult.without_joints(robot, p, R, sliders, status, jac, rod_x, conditioned=ok)
     return Mapped(ik, qd, qdd, qddd, tau)
 
 

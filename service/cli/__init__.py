@@ -11,6 +11,7 @@ the tables printed for people; ``--json`` output stays SI whatever the flags.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -59,6 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `prrs ik --json ... | head`: the reader has all it wanted
+        # Python would report the pipe again when it flushes stdout on the way out.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE  # what a shell reports for a tool the pipe stopped
     except (PrrsError, TimeoutError) as exc:
         if not isinstance(exc, PrrsError):
             exc = PrrsError(str(exc))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from typing import Any
@@ -25,6 +24,7 @@ from planner.request import (
     parse_request,
 )
 from planner.soft_limits import SoftLimits
+from tests.json_bodies import OF_TYPE, Path, field_of, get, places, replaced
 
 POSE = {"position": [0.0, 0.05, -0.12], "rpy": [0.0, 0.0, 0.02]}
 
@@ -208,25 +208,6 @@ def test_unknown_pose_fields_and_a_missing_position_are_named() -> None:
 
 TYPE_CONFUSED = settings(max_examples=1000, deadline=None, derandomize=True)
 
-finite = st.floats(allow_nan=False, allow_infinity=False)
-json_scalars = st.none() | st.booleans() | st.integers() | finite | st.text(max_size=12)
-json_values = st.recursive(
-    json_scalars,
-    lambda children: (
-        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
-    ),
-    max_leaves=8,
-)
-#: A value of each JSON type (arrays and objects of any values, nested).
-OF_TYPE = {
-    "null": st.none(),
-    "boolean": st.booleans(),
-    "number": st.integers() | finite,
-    "string": st.text(max_size=12),
-    "array": st.lists(json_values, max_size=3),
-    "object": st.dictionaries(st.text(max_size=8), json_values, max_size=3),
-}
-
 
 @st.composite
 def poses(draw: st.DrawFn) -> dict[str, Any]:
@@ -263,45 +244,6 @@ def valid_bodies(draw: st.DrawFn) -> dict[str, Any]:
     if draw(st.booleans()):
         body["start"] = draw(poses())
     return body
-
-
-Path = tuple[str | int, ...]
-
-
-def places(value: Any, path: Path = ()) -> list[Path]:
-    """Every place in a JSON value, the root included, as the keys and indices to it."""
-    out = [path]
-    if isinstance(value, dict):
-        for k, v in value.items():
-            out += places(v, (*path, k))
-    elif isinstance(value, list):
-        for i, v in enumerate(value):
-            out += places(v, (*path, i))
-    return out
-
-
-def field_of(path: Path) -> str:
-    """The field an error must name when the value at ``path`` is of the wrong type."""
-    if not path:
-        return "body"
-    head, rest = path[0], path[1:]
-    if head in ("waypoints", "poses", "times") and rest:
-        head, rest = f"{head}[{rest[0]}]", rest[1:]
-    return f"{head}.{rest[0]}" if rest else str(head)
-
-
-def get(value: Any, path: Path) -> Any:
-    for k in path:
-        value = value[k]
-    return value
-
-
-def replaced(value: Any, path: Path, new: Any) -> Any:
-    if not path:
-        return new
-    out = copy.deepcopy(value)
-    get(out, path[:-1])[path[-1]] = new
-    return out
 
 
 @st.composite

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 _FENCE = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.DOTALL | re.MULTILINE)
 _TEST_DEF = re.compile(r"^def test_\w*\(", re.MULTILINE)
 #: Wall-clock limit of one block [s]: the stack's start and a few simulated seconds.

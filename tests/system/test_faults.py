@@ -1,6 +1,6 @@
 """Faults the service survives (real processes on loopback): for each, what the robot does
 (it ends at rest inside its limits) and the events a person sees. The service's own logic
-runs on the simulated clock paced to real time (tests.service.stack); what only the wall
+runs on the simulated clock paced to real time (tests.system.stack); what only the wall
 clock shows (a stalled service or a dropped link makes the drives brake) on the wall
 clock."""
 
@@ -19,7 +19,7 @@ import pytest
 
 from control import load_robot
 from service.stack.launch import LocalStack
-from tests.service.stack import Stack
+from tests.system.stack import Stack
 
 ROBOT = load_robot()
 SL = ROBOT.limits.slider

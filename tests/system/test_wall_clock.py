@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from control import load_robot
-from tests.service.stack import Stack
+from tests.system.stack import Stack
 
 ROBOT = load_robot()
 

@@ -1,10 +1,11 @@
 """Through the protocol, on the simulated clock: tool and work frames, relative moves,
 timed trajectories, soft limits (``{ns}/config``) and travel (``{ns}/travel``).
 
-One stack for the module (each costs ~5 s to start). Expectations come from this file's
-own geometry in plain numpy (rigid transforms g_bp = g_bw g_wt g_pt⁻¹ written out here),
-never from :mod:`planner.frames`; what the robot did comes from the setpoints the drives
-played (forward kinematics of the commanded sliders) and from the plant's true pose.
+One stack for the module (each costs ~5 s to start). Expectations come from the tests' own
+geometry in plain numpy (:mod:`tests.geometry`; rigid transforms g_bp = g_bw g_wt g_pt⁻¹
+written out here), never from :mod:`planner.frames`; what the robot did comes from the
+setpoints the drives played (forward kinematics of the commanded sliders) and from the
+plant's true pose.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from control.errors import InvalidRequestError, LimitViolationError
 from control.kinematics import forward_kinematics, inverse_kinematics
 from control.workspace import reachability
 from service.testing import SimRobot, sim_robot
+from tests.geometry import angle_between, hom, rot
 
 ROBOT = load_robot()
 HOME = np.array(ROBOT.home.position)
@@ -37,26 +39,9 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimRobot]:
 # ---- the test's own geometry ------------------------------------------------------------
 
 
-def rot(rpy: np.ndarray | list[float]) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
-
-
 def homogeneous(pose: dict[str, list[float]]) -> np.ndarray:
-    g = np.eye(4)
-    g[:3, :3] = rot(pose.get("rpy", [0.0, 0.0, 0.0]))
-    g[:3, 3] = pose["position"]
-    return g
-
-
-def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    """The angle of Raᵀ Rb, accurate near 0 (‖Raᵀ Rb − I‖_F = 2√2 sin(θ/2))."""
-    return float(2 * np.arcsin(min(1.0, np.linalg.norm(Ra.T @ Rb - np.eye(3)) / np.sqrt(8))))
+    """g (4, 4) of a protocol pose, by the tests' own geometry."""
+    return hom(tuple(pose["position"]), rot(tuple(pose.get("rpy", [0.0, 0.0, 0.0]))))
 
 
 def commanded(stack: SimRobot, reply: dict[str, object]) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from benchmarks.bench_load import run_load
-from tests.service.stack import Stack
+from tests.system.stack import Stack
 
 
 def test_fifty_clients_are_all_answered_while_motions_run(tmp_path: Path) -> None:

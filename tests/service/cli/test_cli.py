@@ -124,3 +124,21 @@ def test_paper_cases_writes_the_promised_csvs(tmp_path, capsys: pytest.CaptureFi
     tau = complete_inverse_dynamics(ROBOT, ik, m.twist, m.accel)
     np.testing.assert_allclose(data[:, 13:], tau, rtol=1e-8, atol=1e-8)
     assert (tmp_path / "case1_forces.png").stat().st_size > 10_000
+
+
+def test_a_reader_that_stops_early_ends_the_command_quietly() -> None:
+    """``prrs ik --json ... | head``: the reader closes the pipe before the command prints;
+    no BrokenPipeError traceback, and the exit status a shell gives a tool SIGPIPE stopped."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "ik", "--json", "--position", "0", "0.02", "-0.1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before the command writes (its imports take ~1 s)
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

@@ -1,16 +1,18 @@
 """Fuzzing every queryable of a running service (real processes, loopback) with random
-bytes, random JSON, near-valid requests and type-confused ones (a valid request with one
-value, at any depth, of another JSON type): each case gets exactly one reply with a
-documented code other than ``internal`` (a bug), the stream keeps its rate, and no case
-starts a motion it did not ask for. 5,000 cases in all, or ``PRRS_FUZZ_SCALE`` times as
-many (``PRRS_FUZZ_SCALE=4``: 20,000). Most of the type confusion runs without a service,
-in tests/planner/test_request.py (about 41,000 cases)."""
+bytes, random JSON, near-valid requests, type-confused ones (a valid request with one
+value, at any depth, of another JSON type) and extreme magnitudes (±1e308, ±1.7e308, the
+subnormal 1e-320, -0.0 at any number of a valid body of every endpoint): each case gets
+exactly one reply with a documented code other than ``internal`` (a bug), the stream
+keeps its rate, and no case starts a motion it did not ask for. About 6,000 cases in all,
+or ``PRRS_FUZZ_SCALE`` times as many (``PRRS_FUZZ_SCALE=4``: 24,000). The drives' own
+queryable (``{ns}/sim/run``, on the simulated clock) is fuzzed on a stack of its own.
+Most of the type confusion runs without a service, in tests/planner/test_request.py."""
 
 from __future__ import annotations
 
-import copy
 import json
 import os
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -20,12 +22,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from control import load_robot
+from control.errors import json_type
 from service.protocol import ERROR_CODES
 from service.stack.launch import LocalStack
+from tests.json_bodies import OF_TYPE, Path, field_of, get, places, replaced
 
 ROBOT = load_robot()
 HOME = list(ROBOT.home.position)
-QUERYABLES = ("motion", "check", "stop", "reset", "status")
+QUERYABLES = ("motion", "check", "stop", "reset", "status", "recent", "config",
+              "config_read", "travel")  # fmt: skip
 #: Cases per test are these times PRRS_FUZZ_SCALE (the suite runs 1: about 2 minutes here).
 SCALE = float(os.environ.get("PRRS_FUZZ_SCALE", "1"))
 FUZZ = settings(
@@ -80,11 +85,9 @@ json_values = st.recursive(
     max_leaves=20,
 )
 names = st.sampled_from(QUERYABLES)
-number = st.one_of(
-    st.floats(-1.0, 1.0),
-    st.sampled_from([1e308, -1e308, 1e-320, 0.0, -0.0]),
-    st.integers(-(10**30), 10**30),
-)
+#: Magnitudes at the edges of a double: the largest, beyond the ranges; the subnormal and
+#: the negative zero, inside them.
+EXTREMES = [1e308, -1e308, 1.7e308, -1.7e308, 1e-320, -0.0]
 bad_number = st.sampled_from(
     ["NaN", "Infinity", "-Infinity", "1e400", "1" + "0" * 400, "true", '"0.1"', "null", "[]"]
 )
@@ -128,30 +131,6 @@ def near_valid(draw: st.DrawFn) -> bytes:
     return ("{" + ", ".join(fields) + "}").encode()
 
 
-finite = st.floats(allow_nan=False, allow_infinity=False)  # json.dumps writes Infinity
-finite_json = st.recursive(
-    st.none() | st.booleans() | st.integers() | finite | st.text(max_size=10),
-    lambda children: (
-        st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=8), children, max_size=3)
-    ),
-    max_leaves=8,
-)
-JSON_TYPES = {
-    "null": st.none(),
-    "boolean": st.booleans(),
-    "number": st.integers() | finite,
-    "string": st.text(max_size=10),
-    "array": st.lists(finite_json, max_size=3),
-    "object": st.dictionaries(st.text(max_size=8), finite_json, max_size=3),
-}
-
-
-def _json_type(v: Any) -> str:
-    types = ((type(None), "null"), (bool, "boolean"), (int | float, "number"), (str, "string"),
-             (list, "array"), (dict, "object"))  # fmt: skip
-    return next(name for t, name in types if isinstance(v, t))
-
-
 @st.composite
 def type_confused(draw: st.DrawFn) -> tuple[bytes, str]:
     """A valid motion request with one place (at any depth) given a value of another JSON
@@ -161,44 +140,41 @@ def type_confused(draw: st.DrawFn) -> tuple[bytes, str]:
         return {"position": [HOME[i] + draw(st.floats(-0.02, 0.02)) for i in range(3)],
                 "rpy": [draw(st.floats(-0.05, 0.05)) for _ in range(3)]}  # fmt: skip
 
-    body: dict[str, Any] = {"kind": draw(st.sampled_from(["ptp", "path"]))}
+    body = draw(motion_bodies(pose))
+    path = draw(st.sampled_from(places(body)))
+    old = json_type(get(body, path))
+    new = draw(OF_TYPE[draw(st.sampled_from([t for t in OF_TYPE if t != old]))])
+    return json.dumps(replaced(body, path, new)).encode(), field_of(path)
+
+
+@st.composite
+def motion_bodies(draw: st.DrawFn, pose: Any) -> dict[str, Any]:
+    """A valid motion body of any kind, with any of its optional fields."""
+    body: dict[str, Any] = {"kind": draw(st.sampled_from(["ptp", "path", "trajectory"]))}
     if body["kind"] == "ptp":
         body["target"] = pose()
-    else:
+        if draw(st.booleans()):
+            body["relative"] = draw(st.booleans())
+    elif body["kind"] == "path":
         body["waypoints"] = [pose() for _ in range(draw(st.integers(1, 3)))]
-    if draw(st.booleans()):
+    else:
+        n = draw(st.integers(2, 3))
+        body["times"] = [0.0, 0.1, 0.2][:n]
+        body["poses"] = [pose() for _ in range(n)]
+    for frame in ("tool", "work"):
+        if draw(st.booleans()):
+            body[frame] = {"position": [draw(st.floats(-0.05, 0.05)) for _ in range(3)],
+                           "rpy": [draw(st.floats(-0.05, 0.05)) for _ in range(3)]}  # fmt: skip
+    if body["kind"] != "trajectory" and draw(st.booleans()):
         body["speed"] = draw(st.floats(0.1, 1.0))
     if draw(st.booleans()):
         body["tag"] = draw(st.text(max_size=20))
-    places: list[tuple[Any, ...]] = [()]
-    for k, v in body.items():
-        places.append((k,))
-        if k == "target":
-            places += [(k, f) for f in v] + [(k, f, i) for f in v for i in range(3)]
-        elif k == "waypoints":
-            for j, w in enumerate(v):
-                places += [(k, j)] + [(k, j, f) for f in w] + [(k, j, f, i) for f in w
-                                                               for i in range(3)]  # fmt: skip
-    path = draw(st.sampled_from(places))
-    old: Any = body
-    for key in path:
-        old = old[key]
-    new = draw(JSON_TYPES[draw(st.sampled_from([t for t in JSON_TYPES if t != _json_type(old)]))])
-    if path:
-        out = copy.deepcopy(body)
-        parent: Any = out
-        for key in path[:-1]:
-            parent = parent[key]
-        parent[path[-1]] = new
-    else:
-        out = new
-    if not path:
-        field = "body"
-    elif path[0] == "waypoints" and len(path) > 1:
-        field = f"waypoints[{path[1]}]" + (f".{path[2]}" if len(path) > 2 else "")
-    else:
-        field = ".".join(str(k) for k in path[:2])
-    return json.dumps(out).encode(), field
+    return body
+
+
+def numbers(value: Any) -> list[Path]:
+    """The places of a JSON value that hold a number (not a boolean)."""
+    return [p for p in places(value) if json_type(get(value, p)) == "number"]
 
 
 @settings(FUZZ, max_examples=round(750 * SCALE))
@@ -254,11 +230,81 @@ def test_hostile_requests(stack: LocalStack, name: str, case: str, depth: int) -
     }
     msg = _ask(stack, name, bodies[case])
     assert not msg["ok"]
-    expect = {"deep": "invalid_request", "huge": "invalid_request", "many": "invalid_request"}
+    expect = {"deep": "invalid_request", "huge": "invalid_request", "many": "invalid_request",
+              "high": "invalid_request"}  # fmt: skip
     if case in expect:
         assert msg["error"]["code"] == expect[case]
     else:  # a fault latched meanwhile (e.g. by an accepted fuzz motion) answers first
         assert msg["error"]["code"] in ("unreachable", "singular", "fault_active")
+
+
+def _near_home() -> dict[str, Any]:
+    return {"position": [HOME[0], HOME[1] + 0.01, HOME[2]], "rpy": [0.0, 0.0, 0.01]}
+
+
+#: A valid body of every endpoint that takes numbers (motion bodies are drawn apart).
+NUMERIC_BODIES: dict[str, dict[str, Any]] = {
+    "config": {"soft_limits": {"min": [-0.1, -0.3, -0.3, -0.2, -0.2, -0.2],
+                               "max": [0.1, 0.3, 0.0, 0.2, 0.2, 0.2]}},
+    "travel": {"direction": [0.0, 1.0, 0.0, 0.0, 0.0, 0.1], "from": _near_home()},
+    "recent": {"since": 3},
+}  # fmt: skip
+
+
+@st.composite
+def extreme_magnitudes(draw: st.DrawFn) -> tuple[str, dict[str, Any], Path]:
+    """A valid body of any endpoint with one of its numbers an extreme magnitude."""
+    name = draw(st.sampled_from(["motion", "check", "check", *NUMERIC_BODIES]))
+    if name in NUMERIC_BODIES:
+        body = NUMERIC_BODIES[name]
+    else:
+
+        def pose() -> dict[str, Any]:
+            return {"position": [HOME[i] + draw(st.floats(-0.02, 0.02)) for i in range(3)],
+                    "rpy": [draw(st.floats(-0.05, 0.05)) for _ in range(3)]}  # fmt: skip
+
+        body = draw(motion_bodies(pose))
+    path = draw(st.sampled_from(numbers(body)))
+    return name, replaced(body, path, draw(st.sampled_from(EXTREMES))), path
+
+
+@settings(FUZZ, max_examples=round(1000 * SCALE))
+@given(case=extreme_magnitudes())
+def test_extreme_magnitudes(stack: LocalStack, case: tuple[str, dict[str, Any], Path]) -> None:
+    """±1e308 and ±1.7e308 anywhere a number stands are beyond every range: invalid_request
+    naming the field and its range (``since``, an event number, has none); the subnormal
+    1e-320 and -0.0 get any documented reply but ``internal``. Exactly one reply each."""
+    name, body, path = case
+    value = get(body, path)
+    msg = _ask(stack, name, json.dumps(body).encode())
+    if abs(value) > 1e300:
+        assert not msg["ok"] and msg["error"]["code"] == "invalid_request", (body, msg)
+        details = msg["error"]["details"]
+        assert details.get("field") == field_of(path), (body, msg)
+        assert path == ("since",) or "range" in details, (body, msg)
+    if name == "config" and msg["ok"]:
+        _ask(stack, "config", b'{"soft_limits": null}')  # later cases move without a box
+
+
+@pytest.mark.parametrize(
+    ("name", "body", "field"),
+    [
+        ("check", {"kind": "trajectory", "times": [0, 0.2, 0.4, 0.6, 0.8],
+                   "poses": [{"position": [-1e308, 0, -0.1282], "rpy": [0, 0, 0]}] * 5},
+         "poses[0].position"),
+        ("motion", {"kind": "ptp", "target": {"position": HOME},
+                    "tool": {"position": [0, 0, 1e308], "rpy": [0, 0, 0]}}, "tool.position"),
+    ],
+)  # fmt: skip
+def test_the_two_holes_are_closed(
+    stack: LocalStack, name: str, body: dict[str, Any], field: str
+) -> None:
+    """A check whose refusal once carried an infinite distance (no reply at all: the reply
+    could not be encoded) and a motion whose tool offset once made the SVD fail
+    (``internal``): both are invalid_request naming the field and the range."""
+    msg = _ask(stack, name, json.dumps(body).encode())
+    assert msg["error"]["code"] == "invalid_request", msg
+    assert msg["error"]["details"] == {"field": field, "range": [-10.0, 10.0]}, msg
 
 
 def test_after_the_fuzz_the_service_streamed_and_started_only_what_was_asked(
@@ -266,7 +312,7 @@ def test_after_the_fuzz_the_service_streamed_and_started_only_what_was_asked(
 ) -> None:
     """Runs last in this module: the stream kept the drives' buffer full, every motion_started event
     belongs to an accepted motion request, and the service still answers."""
-    assert LEDGER.cases >= round(5000 * SCALE)
+    assert LEDGER.cases >= round(6000 * SCALE)
     with stack._lock:
         started = [e["motion_id"] for e in stack.events if e["event"] == "motion_started"]
         msgs = list(stack.cmd)
@@ -288,3 +334,50 @@ def test_after_the_fuzz_the_service_streamed_and_started_only_what_was_asked(
     # they are many (measured by benchmarks/bench_load.py).
     status = stack.client.status()
     assert status["ok"]
+
+
+# ---- the drives' queryable on the simulated clock ---------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sim_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStack]:
+    s = LocalStack(tmp_path_factory.mktemp("fuzz-sim"), clock="sim", record=False)
+    yield s
+    s.close()
+
+
+not_true = st.one_of(st.just(False), json_values.filter(lambda v: v is not True))
+
+
+@settings(FUZZ, max_examples=round(300 * SCALE))
+@given(
+    body=st.one_of(
+        st.binary(max_size=200),
+        json_values.map(lambda v: json.dumps(v).encode()),
+        st.fixed_dictionaries(
+            {"until": st.one_of(st.sampled_from(EXTREMES), json_values)},
+            optional={"wait": not_true},
+        ).map(lambda d: json.dumps(d).encode()),
+    )
+)
+def test_sim_run_gets_one_reply_whatever_the_body(sim_stack: LocalStack, body: bytes) -> None:
+    """``{ns}/sim/run``: random bytes and JSON, extreme budgets, wrong types: exactly one
+    reply, documented, never ``internal``; a budget beyond its range names it. (``wait``
+    is never true here: a budget far ahead would wait for it.)"""
+    msg = _ask(sim_stack, "sim_run", body)
+    try:
+        until = json.loads(body).get("until")
+    except (ValueError, AttributeError):
+        return
+    if isinstance(until, float) and abs(until) > 1e300:
+        assert msg["error"]["details"] == {"field": "until", "range": [0.0, 1e6]}, msg
+
+
+def test_after_the_sim_run_fuzz_time_still_runs(sim_stack: LocalStack) -> None:
+    """Lifting the budget lets the drives run again, and the service follows."""
+    _ask(sim_stack, "sim_run", b'{"until": null}')
+    t0 = sim_stack.client.status()["t"]
+    deadline = time.monotonic() + 10.0
+    while sim_stack.client.status()["t"] <= t0 + 0.05:
+        assert time.monotonic() < deadline, "simulated time did not advance"
+        time.sleep(0.05)

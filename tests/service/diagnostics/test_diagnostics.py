@@ -25,7 +25,7 @@ from control.errors import PrrsError
 from control.pose import matrix_from_rpy
 from service.diagnostics.recording import Recording, Series, in_batches, played
 from service.diagnostics.writer import quaternions_xyzw
-from tests.service.stack import Stack
+from tests.system.stack import Stack
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)
@@ -95,8 +95,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
     stack = Stack(tmp, serve_args=("--rerun-save", str(rrd)))
     # The 1 kHz feedback is not needed here; parsing it in this process made zenoh drop
     # setpoint batches on their way to the test when the machine was busy.
-    feedback = stack._subs.pop(2)
-    feedback.undeclare()
+    stack.stop_recording("feedback")
     try:
         _motions(stack)
     finally:
@@ -307,7 +306,7 @@ def test_quaternions_for_rerun_match_the_rotations() -> None:
 
 # ---- signals: everything observed before a Ctrl-C is in the file --------------------
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 #: A stand-in for `prrs serve --rerun-save`: feeds a recorder one planned motion (its plan,
 #: events, every setpoint, 100 Hz states, 1 kHz feedback) on a service clock starting at
