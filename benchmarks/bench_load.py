@@ -8,7 +8,7 @@ The 50 clients are threads over 5 zenoh sessions (10 each): 50 sessions in one p
 of this 2-core machine spend its CPU on their own runtimes (measured: the service's
 setpoints then arrive up to 350 ms late everywhere), which is a test artefact, not what
 50 clients on their own machines would do to the service. ``run_load`` is also what
-``tests/service/test_load.py`` runs."""
+``tests/system/test_load.py`` runs."""
 
 from __future__ import annotations
 
