@@ -16,7 +16,7 @@ The rooms, in the order data flows through them:
   :mod:`~service.node.motion_service` wires them to a zenoh session.
 """
 
-from service.node.context import ServiceConfig
+from service.node.config import ServiceConfig
 from service.node.motion_service import MotionService
 
 __all__ = ["MotionService", "ServiceConfig"]

@@ -29,33 +29,79 @@ import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from control.errors import PlanningFailedError
 from planner.trajectory import Trajectory
-from service.node.context import ServiceConfig
+from service.node.config import ServiceConfig
 from service.node.freezes import RecentFreezes
+from service.node.timeline import Timeline
 from service.realtime import realtime_thread
-
-if TYPE_CHECKING:
-    from service.node.stream import Stream
-    from service.node.supervisor import Feedback, Supervisor
-    from service.node.timeline import Timeline
 
 log = logging.getLogger("prrs.service")
 
 T = TypeVar("T")
 #: ``plan(t_start) -> trajectory``: a motion or a stop planned to start at ``t_start``.
 Plan = Callable[[float], Trajectory]
+#: A feedback message as (msg, t (n,), q (n, 6), q̇ (n, 6)), oldest sample first.
+Feedback = tuple[dict[str, Any], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+#: (t, q, q̇, service time when it came) of the latest feedback.
+Latest = tuple[float, Any, Any, float]
+
+# What a clock uses of the node's rooms, as protocols: the clock knows their shape, not
+# the rooms (which know the clock through the context).
+
+
+class Lockable(Protocol):
+    lock: Any  # the node's reentrant lock of the timeline and the stream
+
+
+class Sender(Protocol):
+    """The stream as a clock uses it (:class:`service.node.stream.Stream`)."""
+
+    @property
+    def ctx(self) -> Lockable: ...
+
+    sent_until: float
+    timeline: Timeline | None
+
+    def send(self, now: float) -> None: ...
+
+
+class Goals(Protocol):
+    @property
+    def settling(self) -> list[str]: ...
+
+
+class Supervision(Protocol):
+    """The supervisor as the loops use it (:class:`service.node.supervisor.Supervisor`)."""
+
+    fault: dict[str, str] | None
+    goals: Goals
+
+    def parse(self, payload: bytes) -> Feedback | None: ...
+
+    def take(self, msg: dict[str, Any], t: Any, q: Any, qd: Any) -> None: ...
+
+    def take_all(self, frames: list[Feedback]) -> None: ...
+
+    def supervise(self, now: float) -> None: ...
+
+    def finish(self, now: float) -> None: ...
 
 
 class StreamLoopHost(Protocol):
     """What the streaming loop runs on (the :class:`~service.node.MotionService`)."""
 
-    stream: Stream
-    supervisor: Supervisor
+    @property
+    def stream(self) -> Sender: ...
+
+    @property
+    def supervisor(self) -> Supervision: ...
+
     feedback_inbox: queue.SimpleQueue[bytes | None]
     stopping: threading.Event
 
@@ -91,14 +137,14 @@ class Clock(ABC):
         """A sign of life from the drives (a feedback or a liveness message)."""
 
     @abstractmethod
-    def drives_lost(self, feedback: tuple[float, Any, Any, float] | None, now: float) -> str | None:
+    def drives_lost(self, feedback: Latest | None, now: float) -> str | None:
         """Why the drives count as lost (no feedback for too long), or None.
         ``feedback``: (t, q, q̇, service time when it came) of the latest feedback."""
 
     @abstractmethod
     def schedule_motion(
         self,
-        stream: Stream,
+        stream: Sender,
         tl: Timeline,
         plan: Plan,
         still_wanted: Callable[[], None],
@@ -114,7 +160,7 @@ class Clock(ABC):
 
     @abstractmethod
     def schedule_stop(
-        self, stream: Stream, tl: Timeline, plan: Plan, commit: Callable[[float, Trajectory], T]
+        self, stream: Sender, tl: Timeline, plan: Plan, commit: Callable[[float, Trajectory], T]
     ) -> T | None:
         """Plan a stop and splice it as soon as it can start (``commit`` under the lock);
         None when no attempt was in time."""
@@ -156,7 +202,7 @@ class WallClock(Clock):
     def heard_drives(self) -> None:
         pass  # real-time drives are judged by their feedback's age alone
 
-    def drives_lost(self, feedback: tuple[float, Any, Any, float] | None, now: float) -> str | None:
+    def drives_lost(self, feedback: Latest | None, now: float) -> str | None:
         if feedback is None:
             return "no feedback from the drives yet"
         age = now - feedback[3]
@@ -164,7 +210,7 @@ class WallClock(Clock):
 
     def schedule_motion(
         self,
-        stream: Stream,
+        stream: Sender,
         tl: Timeline,
         plan: Plan,
         still_wanted: Callable[[], None],
@@ -204,7 +250,7 @@ class WallClock(Clock):
         raise PlanningFailedError("planning missed its deadline four times")
 
     def schedule_stop(
-        self, stream: Stream, tl: Timeline, plan: Plan, commit: Callable[[float, Trajectory], T]
+        self, stream: Sender, tl: Timeline, plan: Plan, commit: Callable[[float, Trajectory], T]
     ) -> T | None:
         cfg = self.cfg
         for attempt in range(6):  # each retry allows twice the time
@@ -296,7 +342,7 @@ class SimClock(Clock):
     def heard_drives(self) -> None:
         self._heard = time.monotonic()
 
-    def drives_lost(self, feedback: tuple[float, Any, Any, float] | None, now: float) -> str | None:
+    def drives_lost(self, feedback: Latest | None, now: float) -> str | None:
         silent = time.monotonic() - self._heard
         if silent > self.cfg.sim_timeout:
             return f"no feedback or sign of the drives for {silent:.1f} s"
@@ -304,7 +350,7 @@ class SimClock(Clock):
 
     def schedule_motion(
         self,
-        stream: Stream,
+        stream: Sender,
         tl: Timeline,
         plan: Plan,
         still_wanted: Callable[[], None],
@@ -331,7 +377,7 @@ class SimClock(Clock):
                 stream.send(self.now())
 
     def schedule_stop(
-        self, stream: Stream, tl: Timeline, plan: Plan, commit: Callable[[float, Trajectory], T]
+        self, stream: Sender, tl: Timeline, plan: Plan, commit: Callable[[float, Trajectory], T]
     ) -> T | None:
         # Time waits for the plan: start right after what was sent.
         with stream.ctx.lock:

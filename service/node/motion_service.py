@@ -38,7 +38,8 @@ from planner.ptp import plan_stop
 from planner.request import parse_request
 from planner.trajectory import PlatformState
 from service.node.clock import make_clock
-from service.node.context import NodeContext, Observer, ServiceConfig
+from service.node.config import ServiceConfig
+from service.node.context import NodeContext, Observer
 from service.node.events import EventLog
 from service.node.handlers import Commands
 from service.node.planning import PlannerProcess
