@@ -13,26 +13,22 @@ setpoints then arrive up to 350 ms late everywhere), which is a test artefact, n
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import zenoh
 
+from benchmarks.clients import PACE, start_clients
 from control import load_robot
-from service.network import make_config
 from service.stack.launch import LocalStack
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)
 CLIENTS = 50
 QUERIES_EACH = 10
-PACE = 0.5  # [s] between one client's queries: 100 queries/s from the 50, half of them plans
-SESSIONS = 5
 
 
 @dataclass
@@ -92,39 +88,27 @@ def run_load(
     every PACE seconds, while this thread moves the robot back and forth until they are
     done (and for at least as long as they would take)."""
     res = LoadResult(queries=clients * queries if kinds else 0)
-    lock = threading.Lock()
     before = _drive_counts(stack)
     cmd0 = stack.count("cmd")
-    sessions = [zenoh.open(make_config(connect=[stack.endpoint])) for _ in range(SESSIONS)]
 
-    def client(i: int) -> None:
-        sess = sessions[i % len(sessions)]
-        time.sleep(PACE * i / clients)  # spread the clients over one period
-        for k in range(queries):
-            time.sleep(PACE)
-            name = kinds[(i + k) % len(kinds)]
-            body = {"kind": "ptp", "target": {"position": (HOME + [0, 0.01 * (k % 5), 0]).tolist()}}
-            t0 = time.perf_counter()
-            got = list(sess.get(stack.keys[name], payload=json.dumps(body).encode(), timeout=15.0))
-            dt = time.perf_counter() - t0
-            oks = [json.loads(r.ok.payload.to_bytes()) for r in got if r.ok is not None]
-            with lock:
-                res.replies.append(len(got))
-                res.latency.append(dt)
-                if name == "check":
-                    res.check_latency.append(dt)
-                if len(got) != 1 or len(oks) != 1:
-                    res.failures.append(f"client {i} query {k} ({name}): {len(got)} replies")
-                elif not oks[0].get("ok"):
-                    err = oks[0]["error"]
-                    if err.get("details", {}).get("status") == "busy":
-                        res.busy += 1
-                    else:
-                        res.failures.append(f"client {i} query {k} ({name}): {err}")
+    def on_reply(i: int, k: int, name: str, n: int, msg: dict[str, Any] | None, dt: float) -> None:
+        res.replies.append(n)
+        res.latency.append(dt)
+        if name == "check":
+            res.check_latency.append(dt)
+        if msg is None:
+            res.failures.append(f"client {i} query {k} ({name}): {n} replies")
+        elif not msg.get("ok"):
+            err = msg["error"]
+            if err.get("details", {}).get("status") == "busy":
+                res.busy += 1
+            else:
+                res.failures.append(f"client {i} query {k} ({name}): {err}")
 
-    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients if kinds else 0)]
-    for t in threads:
-        t.start()
+    threads, sessions = start_clients(
+        stack, clients if kinds else 0, kinds or ("status",), lambda k: k < queries, on_reply,
+        HOME,
+    )  # fmt: skip
     until = time.monotonic() + PACE * (queries + 1)
     moves = 0
     while any(t.is_alive() for t in threads) or time.monotonic() < until:

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from benchmarks.clients import start_clients
 from benchmarks.proc import tree
 from control import load_robot
 from service.network import make_config
@@ -42,8 +43,6 @@ from service.stack.launch import LocalStack
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)
-PACE = 0.5  # [s] between one client's queries
-SESSIONS = 5  # client sessions (the clients are threads over them: see bench_load)
 BUDGET = {"service": 0.05, "service (streaming)": 0.20, "drives": 0.30, "writer": 0.05}
 
 
@@ -146,41 +145,25 @@ def _move(stack: LocalStack, k: int) -> dict[str, Any]:
 def _clients(
     stack: LocalStack, n: int, res: Soak, until: float
 ) -> tuple[list[threading.Thread], list[zenoh.Session]]:
-    sessions = [zenoh.open(make_config(connect=[stack.endpoint])) for _ in range(SESSIONS)]
-    lock = threading.Lock()
+    def on_reply(
+        i: int, k: int, name: str, got: int, msg: dict[str, Any] | None, dt: float
+    ) -> None:
+        if msg is None:
+            res.failures.append(f"client {i} {name}: {got} replies")
+        elif not msg.get("ok"):
+            err = msg["error"]
+            if err.get("details", {}).get("status") == "busy":
+                res.busy += 1
+            elif err["code"] == "internal":
+                res.failures.append(f"client {i} {name}: {err}")
+            else:  # a valid answer (e.g. unreachable from where the robot is)
+                res.refused[err["code"]] = res.refused.get(err["code"], 0) + 1
+                res.latency[name].append(dt)
+        else:
+            res.latency[name].append(dt)
 
-    def client(i: int) -> None:
-        sess = sessions[i % len(sessions)]
-        time.sleep(PACE * i / n)
-        k = 0
-        while time.monotonic() < until:
-            time.sleep(PACE)
-            name = ("status", "check")[(i + k) % 2]
-            body = {"kind": "ptp", "target": {"position": (HOME + [0, 0.01 * (k % 5), 0]).tolist()}}
-            t0 = time.perf_counter()
-            got = list(sess.get(stack.keys[name], payload=json.dumps(body).encode(), timeout=15.0))
-            dt = time.perf_counter() - t0
-            oks = [json.loads(r.ok.payload.to_bytes()) for r in got if r.ok is not None]
-            with lock:
-                if len(oks) != 1:
-                    res.failures.append(f"client {i} {name}: {len(got)} replies")
-                elif not oks[0].get("ok"):
-                    err = oks[0]["error"]
-                    if err.get("details", {}).get("status") == "busy":
-                        res.busy += 1
-                    elif err["code"] == "internal":
-                        res.failures.append(f"client {i} {name}: {err}")
-                    else:  # a valid answer (e.g. unreachable from where the robot is)
-                        res.refused[err["code"]] = res.refused.get(err["code"], 0) + 1
-                        res.latency[name].append(dt)
-                else:
-                    res.latency[name].append(dt)
-            k += 1
-
-    threads = [threading.Thread(target=client, args=(i,), daemon=True) for i in range(n)]
-    for t in threads:
-        t.start()
-    return threads, sessions
+    more = lambda k: time.monotonic() < until  # noqa: E731
+    return start_clients(stack, n, ("status", "check"), more, on_reply, HOME)
 
 
 def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Collection
 from typing import Any, ClassVar
 
 
@@ -117,6 +118,27 @@ def number_in_range(
             range=[low, high],
         )
     return x
+
+
+def json_object(
+    v: Any, where: str | None, allowed: Collection[str], expected: str = "a JSON object"
+) -> dict[str, Any]:
+    """``v`` as a JSON object with no keys but ``allowed``, else an
+    :class:`InvalidRequestError`: ``field`` ``where`` when it is no object, ``where.KEY``
+    for the first unknown key in sorted order. ``where`` None is the body itself (fields
+    ``body`` and ``KEY``)."""
+    if not isinstance(v, dict):
+        raise InvalidRequestError(
+            f"{where or 'body'}: expected {expected}, got {describe(v)}", field=where or "body"
+        )
+    unknown = sorted(str(k) for k in v if k not in allowed)
+    if unknown:
+        raise InvalidRequestError(
+            ("" if where is None else f"{where}: ")
+            + f"unknown field(s) {unknown}; allowed: {sorted(allowed)}",
+            field=unknown[0] if where is None else f"{where}.{unknown[0]}",
+        )
+    return v
 
 
 def is_finite_number(v: Any) -> bool:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from control.errors import InvalidRequestError, describe, number_in_range
+from control.errors import InvalidRequestError, describe, json_object, number_in_range
 
 Array = NDArray[np.float64]
 
@@ -90,17 +90,7 @@ class Pose:
         first unknown field. Positions lie in :data:`POSITION_RANGE`, angles in
         :data:`ANGLE_RANGE` (``details["range"]`` says which).
         """
-        if not isinstance(d, dict):
-            raise InvalidRequestError(
-                f"{where}: expected an object with position and rpy, got {describe(d)}",
-                field=where,
-            )
-        unknown = sorted(str(k) for k in d if k not in ("position", "rpy"))
-        if unknown:
-            raise InvalidRequestError(
-                f"{where}: unknown field(s) {unknown}; allowed: ['position', 'rpy']",
-                field=f"{where}.{unknown[0]}",
-            )
+        d = json_object(d, where, ("position", "rpy"), "an object with position and rpy")
         if "position" not in d:
             raise InvalidRequestError(f"{where}.position: missing", field=f"{where}.position")
         vals = [

@@ -18,7 +18,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from control.errors import InvalidRequestError, LimitViolationError, describe, number_in_range
+from control.errors import (
+    InvalidRequestError,
+    LimitViolationError,
+    describe,
+    json_object,
+    number_in_range,
+)
 from control.pose import ANGLE_RANGE, POSITION_RANGE, rpy_from_matrix
 
 Array = NDArray[np.float64]
@@ -46,17 +52,7 @@ class SoftLimits:
         :data:`control.pose.POSITION_RANGE`, angles in :data:`control.pose.ANGLE_RANGE`."""
         if v is None:
             return None
-        if not isinstance(v, dict):
-            raise InvalidRequestError(
-                f"{where}: expected null or an object with min and max, got {describe(v)}",
-                field=where,
-            )
-        unknown = sorted(str(k) for k in v if k not in ("min", "max"))
-        if unknown:
-            raise InvalidRequestError(
-                f"{where}: unknown field(s) {unknown}; allowed: ['max', 'min']",
-                field=f"{where}.{unknown[0]}",
-            )
+        v = json_object(v, where, ("min", "max"), "null or an object with min and max")
         out: dict[str, tuple[float, ...]] = {}
         for side in ("min", "max"):
             f = f"{where}.{side}"

@@ -21,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from control.errors import InvalidRequestError, PlanningFailedError, describe, number_in_range
+from control.errors import (
+    InvalidRequestError,
+    PlanningFailedError,
+    describe,
+    json_object,
+    number_in_range,
+)
 from control.kinematics import inverse_kinematics
 from control.pose import Pose, rpy_from_matrix
 from control.screws import exp_so3
@@ -272,15 +278,7 @@ class Commands:
         (default: the commanded pose now) along the unit 6-D direction [d_v; d_ω] in base
         coordinates, the pose at s being (p + s d_v, exp(s d_ω) R)
         (:func:`control.workspace.travel_range`)."""
-        d = decode_body(body)
-        if not isinstance(d, dict):
-            raise InvalidRequestError(f"body: expected a JSON object, got {describe(d)}",
-                                      field="body")  # fmt: skip
-        unknown = sorted(str(k) for k in d if k not in ("direction", "from"))
-        if unknown:
-            raise InvalidRequestError(
-                f"unknown field(s) {unknown}; allowed: ['direction', 'from']", field=unknown[0]
-            )
+        d = json_object(decode_body(body), None, ("direction", "from"))
         v = d.get("direction")
         if not (isinstance(v, list) and len(v) == 6):
             raise InvalidRequestError(
