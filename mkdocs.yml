@@ -45,6 +45,9 @@ nav:
       - service.testing: api/testing.md
       - service.protocol: api/protocol.md
       - service.recording: api/recording.md
+      - service.node.clock: api/clock.md
+      - service.stack.launch: api/launch.md
+      - control.sim.plant: api/plant.md
 
 validation:
   nav:
