@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
     Drives = SimulatedDrives | LockstepDrives
 
-log = logging.getLogger("prrs.router")
+log = logging.getLogger("prrs.router")  # the router's (the service and the drives log their own)
 
 
 def _wait_for_signal() -> None:
@@ -171,7 +171,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     # zenoh's own log, filtered by RUST_LOG (default: warnings). The clients see only a
     # timeout, so this log is where a refusal is explained: refused certificates at WARN,
     # failed logins at DEBUG (zenoh_transport::unicast::establishment), denied messages at
-    # TRACE (zenoh::net::routing::interceptor::access_control); see deploy/README.md.
+    # TRACE (zenoh::net::routing::interceptor::access_control); see docs/deploy.md.
     zenoh.init_log_from_env_or("warn")
     conf = router_config(args)
     acl = json.loads(conf.get_json("access_control"))
@@ -179,14 +179,10 @@ def cmd_router(args: argparse.Namespace) -> int:
         # Allowed (a plain relay between sites is useful) but worth a line in the log:
         # without access control anyone who can connect may move the robot.
         log.warning("access control is disabled: every connected client may send motions")
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
     with open_session(conf) as session:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
         print(f"zenoh router {session.zid()} listening on {endpoints}", flush=True)
-        while not done.is_set():
-            done.wait(0.5)
+        _wait_for_signal()
     return 0
 
 
@@ -217,8 +213,6 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from service.stack.demo import format_table, run_demo
 
     robot = load_robot(args.robot)
@@ -282,7 +276,9 @@ def add_process_commands(sub: Any) -> None:
     add_plant_args(p)
     p = sub.add_parser("run", help="run a script headless on the simulated clock")
     add_robot(p)
-    p.add_argument("script", metavar="SCRIPT.json", help='{"steps": [STEP, ...]} (see README)')
+    p.add_argument(
+        "script", metavar="SCRIPT.json", help='{"steps": [STEP, ...]} (see docs/clocks.md)'
+    )
     p.add_argument("--json", action="store_true", help="the report as JSON")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run's diagnostics")
     p.set_defaults(func=cmd_run, clock="sim")

@@ -5,7 +5,7 @@ recorder of everything published: what ``prrs demo``, the tests and the benchmar
 file; the service listens on its endpoint, the drives connect to it and listen on their
 own (zenoh peers do not route for each other, so the recorder connects to both). With
 ``router=True`` a ``prrs router`` process is the one endpoint everyone connects to, as in
-a deployment across machines (deploy/README.md).
+a deployment across machines (docs/deploy.md).
 """
 
 from __future__ import annotations
