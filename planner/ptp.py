@@ -37,6 +37,7 @@ from ruckig import (
     InputParameter,
     Result,
     Ruckig,
+    RuckigError,
     Synchronization,
 )
 from ruckig import Trajectory as RuckigTrajectory
@@ -139,17 +140,28 @@ def _solve(
     inp.synchronization = Synchronization.Phase
     inp.duration_discretization = DurationDiscretization.Discrete
     traj = RuckigTrajectory(6)
+    said = ""
     try:
         result = Ruckig(6, dt).calculate(inp, traj)
         status = result.name if result not in (Result.Working, Result.Finished) else None
     except ValueError as exc:  # a code the binding cannot name: "-101 is not a valid Result."
         head = str(exc).split(" ", 1)[0]
         status = _UNNAMED_RESULTS.get(int(head), head) if head.lstrip("-").isdigit() else str(exc)
+    except RuckigError as exc:  # no profile found: "\n[ruckig] error in step 1, dof: 0 input: …"
+        status = "RuckigError"
+        said = f" ({_first_line(exc)})"
     if status is not None:
         raise PlanningFailedError(
-            f"ruckig could not plan the move: {status}" + _too_fast(v0, a0, lim), status=status
+            f"ruckig could not plan the move: {status}{said}" + _too_fast(v0, a0, lim),
+            status=status,
         )
     return traj
+
+
+def _first_line(exc: Exception) -> str:
+    """The first line of ruckig's message, without the dump of its input that follows."""
+    line = next((x.strip() for x in str(exc).splitlines() if x.strip()), type(exc).__name__)
+    return line.removesuffix("input:").rstrip(" ,:")
 
 
 def _too_fast(v0: Array, a0: Array, lim: MotionLimits) -> str:

@@ -20,7 +20,9 @@ from control import (
 )
 from control.robot import robot_from_dict
 from planner.limits import TOLERANCE
+from planner.plan import plan
 from planner.ptp import plan_ptp, plan_stop
+from planner.request import parse_request
 from planner.trajectory import PlatformState
 from tests.planner.common import (
     BRAKE_FIRST_START,
@@ -201,3 +203,38 @@ def test_a_retarget_slower_than_the_state_it_starts_from_is_planning_failed() ->
     assert err.value.details["status"] == "ErrorTrajectoryDuration"
     assert "faster, or accelerating harder, than this speed allows" in err.value.message
     assert plan_ptp(ROBOT, state, target).limits.ok
+
+
+def test_ruckig_finding_no_profile_is_planning_failed() -> None:
+    """A retarget at speed 0.047 of a platform at 0.18 m/s and 0.59 m/s² (its limits at that
+    speed: 0.023 m/s, 0.0043 m/s²): ruckig finds no profile and raises RuckigError ("error
+    in step 1"), which reached the service as internal. It is planning_failed with ruckig's
+    first line and why; at speed 1 the same retarget plans."""
+    body = {
+        "kind": "ptp",
+        "speed": 0.04651804777419774,
+        "target": {
+            "position": [0.010656847268366968, -0.013831048591060796, -0.11101014620760247],
+            "rpy": [-0.016899500393811585, -0.010171566384886935, 0.013380494618423056],
+        },
+    }
+    start = PlatformState(
+        np.array([0.009597784615966104, -0.008938559239707995, -0.12771949254853968]),
+        np.array([[0.9999031736130392, 0.009972248286703804, -0.009705548036088535],
+                  [-0.009949944228471995, 0.9999477515842133, 0.002343653457025028],
+                  [0.009728412430750752, -0.002246856867862659, 0.999950153570563]]),
+        np.array([0.1333032337372892, -0.12414727974029051, 0.006673748128080843,
+                  -0.03187976099410307, -0.1349632112780059, -0.13835384105749782]),
+        np.array([0.4302202594920467, -0.4006705119424182, 0.021538724687699295,
+                  -0.10288811953697444, -0.43557763866654997, -0.4465204911591556]),
+    )  # fmt: skip
+    with pytest.raises(PlanningFailedError) as err:
+        plan(ROBOT, parse_request(body), start)
+    e = err.value
+    assert e.code == "planning_failed"
+    assert e.details == {"status": "RuckigError"}
+    assert e.message.startswith(
+        "ruckig could not plan the move: RuckigError ([ruckig] error in step 1, dof: 1); "
+    )
+    assert "faster, or accelerating harder, than this speed allows" in e.message
+    assert plan(ROBOT, parse_request({**body, "speed": 1.0}), start).limits.ok
