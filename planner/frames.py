@@ -337,7 +337,9 @@ def _tool_move(
     model: str,
 ) -> Trajectory:
     """ptp's move with the ruckig coordinates those of the tool frame in base,
-    [p_bt; φ] with R_bt = exp(φ) R_bt0, and every sample mapped to the platform."""
+    [p_bt; φ] with R_bt = exp(φ) R_bt0, and every sample mapped to the platform; the tool
+    origin's distance from the platform's lengthens the longest move it may plan
+    (:func:`planner.ptp.max_duration`)."""
     return plan_frame_move(
         robot,
         tool_state(frames, start),
@@ -345,6 +347,7 @@ def _tool_move(
         MotionLimits.of(robot, speed),
         what="tool's straight line",
         to_platform=partial(platform_motion, frames),
+        lever=float(np.linalg.norm(frames.tool_position)),
         dt=dt,
         model=model,
     )

@@ -22,12 +22,40 @@ The coordinates need not be the platform's: :func:`plan_frame_move` plans the mo
 frame fixed in the platform (a tool frame, :mod:`planner.frames`) and maps each sample to
 the platform before the check; :func:`plan_ptp` and :func:`plan_stop` are that for the
 platform frame itself.
+
+Bounded work. A retarget at a low ``speed`` from a fast state is planned with the low
+speed's limits (acceleration × speed², jerk × speed³), and ruckig may brake the state over
+hundreds of seconds, far outside the workspace, and come back. Two guards keep such a
+move from costing more than its answer:
+
+- A move is refused before it is sampled when ruckig's duration exceeds
+  :func:`max_duration`: :data:`DURATION_FACTOR` (2) times the slowest legitimate move,
+  once to brake whatever the start is doing and once to travel. The error is
+  ``planning_failed`` (status "DurationBound", with the duration and the bound), as for
+  ruckig's own ErrorTrajectoryDuration: the solver's answer is refused, it is not that no
+  time scaling keeps a limit. The slowest legitimate move (:func:`full_stroke_duration`)
+  is a full-stroke move at the minimum speed :data:`planner.request.MIN_SPEED` (0.01),
+  rest to rest and time-optimal: over the longest slider stroke plus twice the planned
+  frame's distance from the platform origin (the most a tool origin swings), or over π
+  rad of rotation (the most a geodesic turns), whichever takes longer. For the default
+  robot's platform that is 1.6 m at 0.005 m/s, 0.0002 m/s² and 0.00002 m/s³:
+  1.6/0.005 + 0.005/0.0002 + 0.0002/0.00002 = 320 + 25 + 10 = 355 s (π rad takes
+  349.2 s), so a move may last 710 s. The stroke is 2.5 times the platform's longest
+  straight line, 0.65 m along the rails at home orientation (the six sliders sit at
+  different offsets), which takes 164.6 s at that speed.
+- A long move under the bound is screened before it is built
+  (:func:`planner.trajectory.screen_workspace`): one sample in 32, then every sample up to
+  the first the robot cannot take. A move that leaves the workspace 0.68 s into 250 s is
+  refused after the inverse kinematics of about 4,800 samples instead of the mapping of
+  all 250,634, with the error the full build gives.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,11 +78,13 @@ from control.robot import Robot
 from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner import fused
 from planner.limits import TOLERANCE
+from planner.request import MIN_SPEED
 from planner.trajectory import (
     PlatformState,
     Trajectory,
     build_trajectory,
     require_in_workspace,
+    screen_workspace,
 )
 
 Array = NDArray[np.float64]
@@ -65,6 +95,12 @@ _FLOOR = 1e-3
 #: ``calculate`` raises ``ValueError("-101 is not a valid Result.")`` on them.
 _UNNAMED_RESULTS = {-101: "ErrorTrajectoryDuration", -104: "ErrorZeroLimits"}
 _MAX_REPLANS = 8
+#: A move may last this many times the slowest legitimate move (:func:`max_duration`):
+#: once to brake whatever the start is doing, once to travel.
+DURATION_FACTOR = 2.0
+#: Moves of more samples than this are screened for the workspace before they are built
+#: (:func:`planner.trajectory.screen_workspace`); a shorter one builds in ~40 ms or less.
+_SCREEN_FROM = 4096
 
 #: Platform samples from the samples of the frame a move is planned for, all in base
 #: coordinates: (position (N, 3) [m], rotation (N, 3, 3), twist [v; ω] (N, 6) [m/s, rad/s],
@@ -164,6 +200,56 @@ def _first_line(exc: Exception) -> str:
     return line.removesuffix("input:").rstrip(" ,:")
 
 
+def full_stroke_duration(robot: Robot, lever: float = 0.0) -> float:
+    """The slowest legitimate move [s] of a frame ``lever`` [m] from the platform origin:
+    rest to rest, time-optimal, at the minimum speed's limits (:meth:`MotionLimits.of`
+    ``(robot, MIN_SPEED)``), over the longest slider stroke plus 2·``lever`` or over π rad
+    of rotation, whichever takes longer (module docstring; 355 s for the default robot's
+    platform)."""
+    lim = MotionLimits.of(robot, MIN_SPEED)
+    stroke = float(np.max(robot.stroke[:, 1] - robot.stroke[:, 0])) + 2.0 * lever
+    return max(
+        _rest_to_rest(stroke, lim.velocity, lim.acceleration, lim.jerk),
+        _rest_to_rest(np.pi, lim.angular_velocity, lim.angular_acceleration, lim.angular_jerk),
+    )
+
+
+def max_duration(robot: Robot, lever: float = 0.0) -> float:
+    """The longest a ptp move of a frame ``lever`` [m] from the platform origin may last
+    [s]: :data:`DURATION_FACTOR` × :func:`full_stroke_duration` (710 s for the default
+    robot's platform). ruckig's moves that are longer are refused before they are sampled."""
+    return DURATION_FACTOR * full_stroke_duration(robot, lever)
+
+
+def _rest_to_rest(distance: float, v: float, a: float, j: float) -> float:
+    """ruckig's duration [s] of a time-optimal move of ``distance`` from rest to rest."""
+    inp = InputParameter(1)
+    inp.current_position, inp.target_position = [0.0], [distance]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v], [a], [j]
+    traj = RuckigTrajectory(1)
+    try:
+        result = Ruckig(1).calculate(inp, traj)
+    except (ValueError, RuckigError):  # limits too small for its numbers: no bound
+        return math.inf
+    return float(traj.duration) if result in (Result.Working, Result.Finished) else math.inf
+
+
+def _require_bounded(
+    duration: float, bound: float, v0: Array, a0: Array, lim: MotionLimits, what: str
+) -> None:
+    """Refuse a move of ruckig's ``duration`` [s] over ``bound`` [s] before it is sampled."""
+    if duration <= bound:
+        return
+    raise PlanningFailedError(
+        f"the {what} would last {duration:.1f} s, longer than the {bound:.1f} s bound: twice "
+        f"this robot's slowest legitimate move (a full stroke at the minimum speed "
+        f"{MIN_SPEED:g}), so it is not planned" + _too_fast(v0, a0, lim),
+        status="DurationBound",
+        duration=round(duration, 6),
+        bound=round(bound, 6),
+    )
+
+
 def _too_fast(v0: Array, a0: Array, lim: MotionLimits) -> str:
     """Why a move from a moving state may be beyond ruckig: the state is faster, or
     accelerating harder, than the move's limits (a retarget at a lower speed), so ruckig
@@ -207,6 +293,20 @@ def _sample(traj: RuckigTrajectory, t: Array) -> tuple[Array, Array, Array, Arra
         out[2][:, k] = a0 + h * j
         out[3][:, k] = np.where(t >= starts[-1], 0.0, j)  # at rest after the end
     return out[0], out[1], out[2], out[3]
+
+
+def _poses_at(
+    rk: RuckigTrajectory, t: Array, R0: Array, to_platform: SampleMap | None, idx: Array
+) -> tuple[Array, Array]:
+    """The platform poses of samples ``idx`` of a ruckig move sampled at times ``t``, by
+    the arithmetic of :func:`_sample`, :func:`_platform_motion` and ``to_platform``, each
+    sample on its own: the poses the full sampling gives those samples, to the bit."""
+    x = _sample(rk, t[idx])[0]
+    p, R = x[:, :3], fused.rotations(x[:, 3:], R0)
+    if to_platform is not None:  # the poses do not depend on the rates: zeros for them
+        zero = np.zeros((len(idx), 6))
+        p, R = to_platform(p, R, zero, zero, zero)[:2]
+    return p, R
 
 
 def _platform_motion(
@@ -306,7 +406,7 @@ def plan_ptp(
     Raises :class:`UnreachableError` when the target, or a sample on the way, is outside
     the workspace (naming the chain and why), :class:`LimitViolationError` when no time
     scaling can keep a limit (e.g. a static force), :class:`PlanningFailedError` on a
-    ruckig failure.
+    ruckig failure or a move longer than :func:`max_duration`.
     """
     require_reachable(fused.reach(robot, np.array(target.position), target.rotation), what="target")
     return plan_or_brake_first(
@@ -387,6 +487,7 @@ def plan_frame_move(
     *,
     what: str,
     to_platform: SampleMap | None = None,
+    lever: float = 0.0,
     dt: float = 1e-3,
     model: str = "complete",
 ) -> Trajectory:
@@ -404,12 +505,15 @@ def plan_frame_move(
     frame to the platform's (:data:`SampleMap`; None: the frame is the platform's) before
     :func:`build_trajectory` checks every limit on every sample; while one is broken the
     whole move is replanned with the limits scaled by λ (:meth:`MotionLimits.scaled`).
-    Samples t = k·dt [s], k = 0 … round(duration / dt).
+    Samples t = k·dt [s], k = 0 … round(duration / dt). ``lever`` [m] is the frame's
+    distance from the platform origin (0 for the platform's own): a move longer than
+    :func:`max_duration` of it is refused before it is sampled, and a long one is screened
+    for the workspace before it is built (module docstring).
 
     ``what`` names the motion in errors ("the {what} leaves the workspace at t = …").
     Raises :class:`UnreachableError` / :class:`SingularError` at the first sample outside
     the workspace, :class:`LimitViolationError` when no replan keeps the limits,
-    :class:`PlanningFailedError` when ruckig fails.
+    :class:`PlanningFailedError` when ruckig fails or its move is over the bound.
     """
     x0 = np.concatenate([start.position, np.zeros(3)])
     stop = target is None
@@ -418,11 +522,17 @@ def plan_frame_move(
     else:
         p, R = target
         xt, kind = np.concatenate([p, log_so3(R @ start.rotation.T)]), "ptp"
+    bound = max_duration(robot, lever)
     lam = 1.0
     for attempt in range(_MAX_REPLANS):
-        rk = _solve(x0, start.twist.copy(), start.accel.copy(), xt, limits.scaled(lam), dt, stop)
+        lim = limits.scaled(lam)
+        rk = _solve(x0, start.twist.copy(), start.accel.copy(), xt, lim, dt, stop)
+        _require_bounded(rk.duration, bound, start.twist, start.accel, lim, what)
         n = round(rk.duration / dt)
         t = np.round(np.arange(n + 1) * dt, 12)  # no 0.5710000000000001 in replies
+        if n > _SCREEN_FROM:
+            poses = partial(_poses_at, rk, t, start.rotation, to_platform)
+            screen_workspace(robot, t, poses, what, model=model)
         coords = _sample(rk, t)
         axis = xt[3:] - x0[3:]
         # From rest, phase synchronization keeps φ on the axis of the target rotation.

@@ -6,10 +6,17 @@ its samples through the inverse kinematics, the chain rates and the dynamics mod
 measures each limit on each sample (:mod:`planner.limits`). Nothing downstream trusts the
 generator: the samples are the acceptance test, and :func:`require_in_workspace` is the
 error every planner gives for the first sample the robot cannot take.
+
+A long motion that leaves the workspace early need not be mapped whole to find out:
+:func:`screen_workspace` takes every :data:`SCREEN_STRIDE`-th sample up to the first one
+outside, then every sample up to that one, and raises the error
+:func:`require_in_workspace` would raise after the full build, at a cost that grows with
+how soon the motion leaves rather than with how long it lasts.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +32,13 @@ from planner import fused
 from planner.limits import LimitReport, evaluate_limits, slider_jerk
 
 Array = NDArray[np.float64]
+
+#: :func:`screen_workspace` takes every this many samples first (32 ms at 1 ms): a motion
+#: that leaves the workspace and comes back between two of them passes the screen, and the
+#: full build finds it, as without the screen.
+SCREEN_STRIDE = 32
+#: Samples per call of the inverse kinematics in the screen (about 40 ms of work each).
+_SCREEN_CHUNK = 4096
 
 CSV_COLUMNS = (
     ["t", "x", "y", "z", "roll", "pitch", "yaw"]
@@ -191,13 +205,75 @@ def require_in_workspace(traj: Trajectory, what: str) -> None:
     if k is None:
         return
     assert traj.ik is not None
+    raise _leaves_workspace(what, k, traj.t[k], rep.unreachable_reasons, traj.ik.status[k])
+
+
+def screen_workspace(
+    robot: Robot,
+    t: Array,
+    poses_at: Callable[[NDArray[np.intp]], tuple[Array, Array]],
+    what: str,
+    *,
+    model: str = "complete",
+    stride: int = SCREEN_STRIDE,
+) -> None:
+    """Raise the error :func:`require_in_workspace` will raise for a motion once it is
+    built, when a screen of its samples finds it leaving the workspace; else return, and
+    the full build decides as before.
+
+    ``t`` (N,) [s] are the motion's sample times; ``poses_at(idx)`` gives the platform
+    positions (len(idx), 3) [m] and rotations (len(idx), 3, 3) of the samples ``idx``
+    (ascending) by the same arithmetic, sample by sample, as the full build's, so the same
+    poses to the bit, and :func:`build_trajectory` with ``model`` will solve them with the
+    inverse kinematics the screen uses (:func:`_reach`). The screen takes every
+    ``stride``-th sample, in time order and
+    :data:`_SCREEN_CHUNK` at a time, up to the first the robot cannot take; then every
+    sample up to that one, in time order, for the first of all, which is the sample
+    :func:`require_in_workspace` names: the same error (class, message, details), found by
+    the inverse kinematics of at most N / stride + k + 1 samples instead of N, k the sample
+    (fewer when k is in an early chunk of the screened ones).
+    """
+    n = len(t)
+    coarse = np.arange(0, n, stride)
+    hit = None
+    for s in range(0, len(coarse), _SCREEN_CHUNK):
+        idx = coarse[s : s + _SCREEN_CHUNK]
+        ok = _reach(robot, *poses_at(idx), model).reachable
+        if not ok.all():
+            hit = int(idx[int(np.argmin(ok))])
+            break
+    if hit is None:
+        return
+    for s in range(0, hit + 1, _SCREEN_CHUNK):
+        idx = np.arange(s, min(s + _SCREEN_CHUNK, hit + 1))
+        ik = _reach(robot, *poses_at(idx), model)
+        bad = np.flatnonzero(~ik.reachable)
+        if bad.size:
+            i = int(bad[0])
+            raise _leaves_workspace(what, s + i, t[s + i], tuple(ik.why(i)), ik.status[i])
+    # Not reached with the compiled kernel (the same pose gives the same flags in any
+    # batch); should numpy's ever differ in the last bit, the full build decides.
+
+
+def _reach(robot: Robot, position: Array, rotation: Array, model: str) -> IKResult:
+    """The inverse kinematics :func:`build_trajectory` gives the poses with ``model``: the
+    compiled kernel's for the complete model when it is available, else numpy's (the two
+    agree to rounding, which at the edge of the workspace can flip a flag)."""
+    if model == "complete" and fused.available():
+        return fused.reach(robot, position, rotation)
+    return inverse_kinematics(robot, position, rotation)
+
+
+def _leaves_workspace(
+    what: str, k: int, t_k: float, reasons: Sequence[str], status: NDArray[np.uint8]
+) -> SingularError | UnreachableError:
+    """The error for sample ``k`` at ``t_k`` [s] with the IK's ``reasons`` and chain
+    ``status`` (6,) there (:func:`require_in_workspace`)."""
     # No chain at fault there, only the conditioning: singular, not out of reach.
-    err = SingularError if not traj.ik.status[k].any() else UnreachableError
-    t = traj.t
-    raise err(
-        f"the {what} leaves the workspace at t = {t[k]:.3f} s: "
-        + "; ".join(rep.unreachable_reasons),
+    err = SingularError if not status.any() else UnreachableError
+    return err(
+        f"the {what} leaves the workspace at t = {t_k:.3f} s: " + "; ".join(reasons),
         sample=k,
-        time=float(t[k]),
-        reasons=list(rep.unreachable_reasons),
+        time=float(t_k),
+        reasons=list(reasons),
     )
