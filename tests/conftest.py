@@ -1,5 +1,6 @@
-"""Test-suite settings: on CI (CI=true) hypothesis runs derandomized, so a red run
-reproduces exactly; locally it explores new examples each run."""
+"""Test-suite settings: hypothesis runs derandomized, so every run (``make test``, CI, a
+developer's) draws the same examples and a red run reproduces exactly. To explore new
+examples, run with ``PRRS_HYPOTHESIS=explore``; a failure it finds belongs in a test."""
 
 from __future__ import annotations
 
@@ -7,6 +8,6 @@ import os
 
 from hypothesis import settings
 
-settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+settings.register_profile("exact", derandomize=True, deadline=None, print_blob=True)
+settings.register_profile("explore", deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("PRRS_HYPOTHESIS", "exact"))

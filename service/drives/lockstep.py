@@ -170,7 +170,10 @@ class LockstepDrives(PlantDrives):
                 # Not on zenoh's thread: it also delivers the setpoints time waits for.
                 threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
                 return
-        query.reply(self.keys["sim_run"], encode_reply(reply))
+        # Leaving the block finalizes the query, so the asker's get returns now: left to
+        # the garbage collector (an error's traceback holds this frame), it took 10 s.
+        with query:
+            query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _reply_at_budget(self, query: zenoh.Query) -> None:
         """Reply once time has reached the budget (or after 60 s of wall time)."""

@@ -366,11 +366,25 @@ def test_sim_run_gets_one_reply_whatever_the_body(sim_stack: LocalStack, body: b
     is never true here: a budget far ahead would wait for it.)"""
     msg = _ask(sim_stack, "sim_run", body)
     try:
-        until = json.loads(body).get("until")
-    except (ValueError, AttributeError):
+        d = json.loads(body)
+    except ValueError:
         return
+    if not isinstance(d, dict) or set(d) - {"until", "wait"} or d.get("wait", False) is not False:
+        return  # refused for its shape first
+    until = d.get("until")
     if isinstance(until, float) and abs(until) > 1e300:
         assert msg["error"]["details"] == {"field": "until", "range": [0.0, 1e6]}, msg
+
+
+def test_a_refused_budget_ends_its_query_at_once(sim_stack: LocalStack) -> None:
+    """A refusal finalizes its query with the reply: the asker's get returns then, not at
+    its timeout (left to the garbage collector, a refused query's get took its whole
+    10 s, which made the fuzzing above take an hour)."""
+    for body in (b"\xff", b'{"until": 1e308}', b'{"wait": 3}'):
+        t0 = time.monotonic()
+        replies = list(sim_stack.session.get(sim_stack.keys["sim_run"], payload=body, timeout=20.0))
+        assert time.monotonic() - t0 < 10.0, body
+        assert [r.ok is not None for r in replies] == [True], body
 
 
 def test_after_the_sim_run_fuzz_time_still_runs(sim_stack: LocalStack) -> None:
