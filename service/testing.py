@@ -43,16 +43,22 @@ class SimRobot(SimRun):
     def feedback(self) -> dict[str, np.ndarray]:
         """Every feedback sample up to now: ``t`` (N,), ``q`` and ``qd`` (N, 6) as
         measured, ``true_position`` (N, 3) and ``true_rotation`` (N, 3, 3) of the plant."""
-        # The drives' own samples (not repeats, nor what a test itself published there)
-        fb = [
-            m for m in self.stack.seen("feedback") if not m.get("repeat") and "true_position" in m
-        ]
+        # The drives' own frames (not repeats, nor what a test itself published there)
+        frames = [
+            m["frame"] for m in self.stack.seen("feedback")
+            if not m.get("repeat") and "true_position" in m.get("frame", {})
+        ]  # fmt: skip
+
+        def column(key: str, width: int) -> np.ndarray:
+            rows = [np.asarray(f[key], dtype=float).reshape(-1, width) for f in frames]
+            return np.concatenate(rows) if rows else np.empty((0, width))
+
         return {
-            "t": np.asarray([m["t"] for m in fb]),
-            "q": np.asarray([m["q"] for m in fb]),
-            "qd": np.asarray([m["qd"] for m in fb]),
-            "true_position": np.asarray([m["true_position"] for m in fb]),
-            "true_rotation": np.asarray([m["true_rotation"] for m in fb]).reshape(-1, 3, 3),
+            "t": column("t", 1)[:, 0],
+            "q": column("q", 6),
+            "qd": column("qd", 6),
+            "true_position": column("true_position", 3),
+            "true_rotation": column("true_rotation", 9).reshape(-1, 3, 3),
         }
 
     def stream(self) -> dict[str, np.ndarray]:

@@ -4,9 +4,19 @@ The drives advance the physics only over time their setpoints cover, and only up
 time budget a runner gave them ("run until T", as ROS 2's ``SimulateSteps`` or FMI's
 ``doStep``): otherwise time stands still, so there is nothing to brake for when nobody
 commands and no host is too slow (docs/clocks.md tells the background). Time starts at 0 on
-the 1 ms grid; each step's measurement is published as ``{ns}/feedback`` stamped with
-simulated time, and folded into a SHA-256 of the feedback stream (t, q, q̇ as float64):
-the same setpoints give bit-identical physics, whatever the host.
+the 1 ms grid; every step's measurement is folded into a SHA-256 of the feedback stream
+(t, q, q̇ as float64): the same setpoints give bit-identical physics, whatever the host.
+
+The measurements go out in frames, as the wall-clock drives send theirs: one
+``{ns}/feedback`` message per ``frame`` of simulated time (10 ms), its samples in
+``frame`` (``t``, ``q``, ``qd`` and the plant's true pose) and the last of them in ``t``,
+``q``, ``qd``. Frames end on the simulated clock's grid of ``frame`` or at the time budget,
+and a frame is stepped only once the setpoints cover all of it: so where frames end never
+depends on when messages arrived, and neither does what the service decides at their
+ends. The service keeps its setpoints more than a frame ahead (``sim_lookahead``), so the
+drives step one frame while the service takes the one before: the two processes run side
+by side instead of taking turns. (A frame is allowed to end earlier than the grid: where a
+message queued for a later time falls due, say.)
 
 While time stands still the drives re-publish their last feedback (``"repeat": true``)
 every 0.5 s of wall time: it tells a service that starts later where the sliders are,
@@ -57,7 +67,7 @@ class LockstepConfig:
     sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
     until: float | None = None  # initial time budget [s]; None runs freely
     pace: float = 0.0  # simulated seconds per wall second at most; 0: as fast as possible
-    batch: int = 10  # physics steps between looks at the inbox
+    frame: float = 0.010  # feedback goes out once per frame of simulated time [s]
     start: Pose | None = None
 
 
@@ -204,43 +214,58 @@ class LockstepDrives(PlantDrives):
 
     # ---- time ------------------------------------------------------------------------
 
-    def _steps_allowed(self) -> int:
-        """Whole steps the setpoints and the budget allow from now (under the lock)."""
+    def _frame_steps(self) -> int:
+        """The steps of the next frame when all of it may run now, else 0 (under the lock):
+        up to the next point of the frame grid or the budget, whichever comes first, and
+        only once the setpoints cover all of it (a braked drive holds on its brake: time
+        is the budget's alone)."""
         dt, now = self.cfg.period, self.plant.now
-        limit = min(self._covered, self._until)
-        if self.plant.braked:  # a braked drive holds on its brake; time is the budget's
-            limit = min(max(self._covered, now), self._until)
-        if not limit > now:  # also nothing received yet (−inf)
+        per_frame = max(1, round(self.cfg.frame / dt))
+        k = round(now / dt)  # the step now is, on the 1 ms grid from 0
+        end = min((k // per_frame + 1) * per_frame * dt, self._until)
+        if not end > now:
             return 0
-        return math.floor((limit - now) / dt + 1e-6)
+        n = math.floor((end - now) / dt + 1e-6)
+        covered = math.inf if self.plant.braked else self._covered
+        if n == 0 or covered < now + n * dt - 1e-9:  # also nothing received yet (−inf)
+            return 0
+        return n
 
-    def _publish(
-        self, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray, R: np.ndarray
-    ) -> None:
-        self._hash.update(np.concatenate([[t], q, qd]).astype(np.float64).tobytes())
-        msg = {
-            "t": t,
-            "q": q.tolist(),
-            "qd": qd.tolist(),
+    def _publish(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray,
+                 R: np.ndarray) -> None:  # fmt: skip
+        """One frame: the samples t (n,), q, q̇ (n, 6) and the true pose p (n, 3), R (n, 3,
+        3), oldest first; each folded into the hash."""
+        self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
+        last = {
+            "t": float(t[-1]),
+            "q": q[-1].tolist(),
+            "qd": qd[-1].tolist(),
             "braked": self.plant.braked,
             "clock": "sim",
-            "true_position": p.tolist(),
-            "true_rotation": R.ravel().tolist(),
+            "true_position": p[-1].tolist(),
+            "true_rotation": R[-1].ravel().tolist(),
         }
-        self._last_msg = msg
-        self._pub.put(encode_measured(msg, q, qd))
+        frame = {
+            "t": t.tolist(),
+            "q": q.tolist(),
+            "qd": qd.tolist(),
+            "true_position": p.tolist(),
+            "true_rotation": R.reshape(-1, 9).tolist(),
+        }
+        self._last_msg = last
+        self._pub.put(encode_measured({**last, "frame": frame}, q, qd))
 
     def _run(self) -> None:
         plant, dt = self.plant, self.cfg.period
         with self._cond:
             m = plant.measure()
             p, R = plant.pose()
-            self._publish(m.t, m.q, m.qd, p, R)  # the first feedback, at t = 0
+            self._publish(np.array([m.t]), m.q[None], m.qd[None], p[None], R[None])  # t = 0
         wall0, sim0 = time.monotonic(), plant.now
         last_alive = time.monotonic()
         while not self._stop.is_set():
             with self._cond:
-                n = min(self._steps_allowed(), self.cfg.batch)
+                n = self._frame_steps()
                 if n == 0:
                     waited = self._cond.wait(ALIVE_PERIOD)
                     if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
@@ -252,14 +277,18 @@ class LockstepDrives(PlantDrives):
                 trace = plant.advance(plant.now + n * dt, loop_errors=False)
                 plant.clear_history()
                 self.steps += n
-                # Row j of the trace is the state at the start of step j; row 0 was
-                # published already as the state the previous batch ended in.
-                for j in range(1, n):
-                    self._publish(float(trace.t[j]), trace.q[j], trace.qd[j],
-                                  trace.position[j], trace.rotation[j])  # fmt: skip
+                # Row j of the trace is the state at the start of step j; row 0 went out
+                # already, as the state the previous frame ended in: this frame is rows
+                # 1..n−1 and the measurement now.
                 m = plant.measure()
                 p, R = plant.pose()
-                self._publish(m.t, m.q, m.qd, p, R)
+                self._publish(
+                    np.append(trace.t[1:n], m.t),
+                    np.vstack([trace.q[1:n], m.q[None]]),
+                    np.vstack([trace.qd[1:n], m.qd[None]]),
+                    np.vstack([trace.position[1:n], p[None]]),
+                    np.concatenate([trace.rotation[1:n], R[None]]),
+                )
                 self._cond.notify_all()  # for a runner waiting for its budget
                 if plant.braked and not was_braked:
                     log.warning("drives braked at t = %.3f: %s", plant.now, plant.brake_reason)

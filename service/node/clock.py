@@ -333,8 +333,8 @@ class SimClock(Clock):
         return self.t
 
     def buffer(self, planned: bool) -> tuple[float, float]:
-        # Time waits for setpoints: a short lookahead, refilled when half is left.
-        return self.cfg.sim_lookahead, self.cfg.sim_lookahead / 2
+        # Time waits for setpoints: a short lookahead, refilled a frame at a time.
+        return self.cfg.sim_lookahead, self.cfg.sim_refill
 
     def may_send(self) -> bool:
         return self.held == 0

@@ -22,7 +22,12 @@ class ServiceConfig:
     # motion from rest this much later than the longest recent freeze (service.node.freezes)
     # (4 ms: with 50 clients' queries, 210 setpoints of 171 motions reached the drives
     # after their time)
-    sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
+    # Sim clock: time waits for setpoints. They go out this far ahead, refilled once less
+    # than ``sim_lookahead - sim_refill`` is left: that must exceed a frame of the drives'
+    # feedback (10 ms), or the two processes take turns instead of running side by side.
+    # Below ``splice_margin``, so a request still starts where its margin says.
+    sim_lookahead: float = 0.030
+    sim_refill: float = 0.010
     tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
     rest_tick: float = 0.050  # wall clock, holding still with nothing planned: this often
     state_period: float = 0.020  # ~50 Hz state messages
