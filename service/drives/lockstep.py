@@ -8,15 +8,15 @@ the 1 ms grid; every step's measurement is folded into a SHA-256 of the feedback
 (t, q, q̇ as float64): the same setpoints give bit-identical physics, whatever the host.
 
 The measurements go out in frames, as the wall-clock drives send theirs: one
-``{ns}/feedback`` message per ``frame`` of simulated time (10 ms), its samples in
+``{ns}/feedback`` message per ``frame`` of simulated time (20 ms), its samples in
 ``frame`` (``t``, ``q``, ``qd`` and the plant's true pose) and the last of them in ``t``,
 ``q``, ``qd``. Frames end on the simulated clock's grid of ``frame`` or at the time budget,
 and a frame is stepped only once the setpoints cover all of it: so where frames end never
 depends on when messages arrived, and neither does what the service decides at their
-ends. The service keeps its setpoints more than a frame ahead (``sim_lookahead``), so the
-drives step one frame while the service takes the one before: the two processes run side
-by side instead of taking turns. (A frame is allowed to end earlier than the grid: where a
-message queued for a later time falls due, say.)
+ends. The service keeps its setpoints two frames ahead (``sim_lookahead``), so the drives
+step one frame while the service takes the one before: the two processes run side by side
+instead of taking turns. (The contract lets a frame end before the grid: where a message
+queued for a later time falls due, say.)
 
 While time stands still the drives re-publish their last feedback (``"repeat": true``)
 every 0.5 s of wall time: it tells a service that starts later where the sliders are,
@@ -67,7 +67,7 @@ class LockstepConfig:
     sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
     until: float | None = None  # initial time budget [s]; None runs freely
     pace: float = 0.0  # simulated seconds per wall second at most; 0: as fast as possible
-    frame: float = 0.010  # feedback goes out once per frame of simulated time [s]
+    frame: float = 0.020  # feedback goes out once per frame of simulated time [s]
     start: Pose | None = None
 
 

@@ -23,11 +23,12 @@ class ServiceConfig:
     # (4 ms: with 50 clients' queries, 210 setpoints of 171 motions reached the drives
     # after their time)
     # Sim clock: time waits for setpoints. They go out this far ahead, refilled once less
-    # than ``sim_lookahead - sim_refill`` is left: that must exceed a frame of the drives'
-    # feedback (10 ms), or the two processes take turns instead of running side by side.
-    # Below ``splice_margin``, so a request still starts where its margin says.
-    sim_lookahead: float = 0.030
-    sim_refill: float = 0.010
+    # than ``sim_lookahead - sim_refill`` is left. That must reach two frames of the
+    # drives' feedback (2 x 20 ms), so that the drives can step a frame while the service
+    # takes the one before; less, and the two processes take turns. A request starts
+    # after what was sent (``SimClock.schedule_motion``), so about this long after it.
+    sim_lookahead: float = 0.045
+    sim_refill: float = 0.005
     tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
     rest_tick: float = 0.050  # wall clock, holding still with nothing planned: this often
     state_period: float = 0.020  # ~50 Hz state messages

@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from control import load_robot
+from service.node.config import ServiceConfig
 from service.testing import sim_robot
 
 ROBOT = load_robot()
 HOME = list(ROBOT.home.position)
+AHEAD = ServiceConfig().sim_lookahead + ServiceConfig().dt
 
 
 def test_a_fault_stop_ends_on_the_brakes_and_reset_releases_them(tmp_path: Path) -> None:
@@ -29,10 +31,11 @@ def test_a_fault_stop_ends_on_the_brakes_and_reset_releases_them(tmp_path: Path)
         stopped = robot.wait_event("stopped", since_seq=seq)
         assert stopped["detail"]["brake"] is True
         robot.advance(0.2)
-        # Every batch from the stop's end on carries the brake flag; none before the fault.
+        # Every batch from the stop's end on carries the brake flag (those sent before it
+        # reach a lookahead past it); none before the fault.
         with robot.stack._lock:
             cmds = list(robot.stack.cmd)
-        after = [m for m in cmds if m["samples"][0]["t"] > stopped["detail"]["at"] + 0.021]
+        after = [m for m in cmds if m["samples"][0]["t"] > stopped["detail"]["at"] + AHEAD]
         before = [m for m in cmds if m["samples"][-1]["t"] < fault["t"]]
         assert after and all(m.get("brake") is True for m in after)
         assert before and not any(m.get("brake") for m in before)
