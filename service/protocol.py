@@ -71,6 +71,7 @@ def keys(robot_id: str = DEFAULT_ROBOT_ID) -> dict[str, str]:
     names = ("motion", "check", "stop", "reset", "status", "cmd", "state", "events", "feedback")
     out = {name: f"{ns}/{name}" for name in names}
     out |= {"recent": f"{ns}/events/recent", "sim_run": f"{ns}/sim/run", "alive": f"{ns}/alive"}
+    out |= {"sim_reset": f"{ns}/sim/reset"}
     out |= {"config": f"{ns}/config", "config_read": f"{ns}/config/read", "travel": f"{ns}/travel"}
     return out
 

@@ -18,6 +18,11 @@ step one frame while the service takes the one before: the two processes run sid
 instead of taking turns. (The contract lets a frame end before the grid: where a message
 queued for a later time falls due, say.)
 
+``{ns}/sim/reset`` starts a new world without a new process (a stack that serves many
+tests): the plant at its start pose at rest, unbraked, its noise reseeded, its setpoints
+dropped, at the next whole second of simulated time; the hash restarts there. Its first
+feedback says ``"world_reset": true``, and the service starts over from it.
+
 While time stands still the drives re-publish their last feedback (``"repeat": true``)
 every 0.5 s of wall time: it tells a service that starts later where the sliders are,
 and that the drives are alive. A dead service is found by the wall clock: with no
@@ -94,6 +99,8 @@ class LockstepDrives(PlantDrives):
         self._heard_service: float | None = None  # wall time; None: no service yet
         self._hash = hashlib.sha256()
         self.steps = 0
+        self._origin = 0.0  # where this world's time began [s] (a reset moves it on)
+        self._start = self.cfg.start or robot.home
         self._last_msg: dict[str, Any] = {}
         block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
         self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
@@ -102,6 +109,7 @@ class LockstepDrives(PlantDrives):
             session.declare_subscriber(self.keys["cmd"], self._on_cmd),
             session.declare_subscriber(self.keys["alive"], self._on_alive),
             session.declare_queryable(self.keys["sim_run"], self._on_run),
+            session.declare_queryable(self.keys["sim_reset"], self._on_reset),
         ]
         self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
 
@@ -136,6 +144,8 @@ class LockstepDrives(PlantDrives):
             return
         with self._cond:
             self._heard_service = time.monotonic()
+            if len(batch.t) and batch.t[-1] < self._origin:
+                return  # sent for the world before a reset, and come late: not for this one
             if len(batch.t):
                 self._covered = max(self._covered, float(batch.t[-1]) + self.cfg.period)
             if self.accepts(batch, brake):
@@ -197,12 +207,49 @@ class LockstepDrives(PlantDrives):
         with query:
             query.reply(self.keys["sim_run"], encode_reply(reply))
 
+    def _on_reset(self, query: zenoh.Query) -> None:
+        """``{}``: a new world at the next whole second (see the module docstring); the
+        reply is the report of the new world."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            if decode_body(raw) != {}:
+                raise InvalidRequestError("expected {} (sim/reset takes no settings)",
+                                          field="body")  # fmt: skip
+            with self._cond:
+                reply = self.new_world()
+        except PrrsError as exc:
+            reply = error_reply(exc)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/reset query failed")
+            reply = internal_error_reply(exc)
+        with query:
+            query.reply(self.keys["sim_reset"], encode_reply(reply))
+
+    def new_world(self) -> dict[str, Any]:
+        """Start the world over (under the lock; the module docstring says how) and
+        publish its first feedback; returns the report. Time goes on: the budget a runner
+        gave stays, so nothing moves until it raises it past the new origin."""
+        plant = self.plant
+        self._origin = math.floor(plant.now + 1e-9) + 1.0
+        plant.reset(self._start, t0=self._origin)
+        self._covered = -math.inf
+        self._hash = hashlib.sha256()
+        self.steps = 0
+        m = plant.measure()
+        p, R = plant.pose()
+        self._publish(np.array([m.t]), m.q[None], m.qd[None], p[None], R[None],
+                      world_reset=True)  # fmt: skip
+        log.info("a new world at t = %.3f", plant.now)
+        self._cond.notify_all()
+        return self._report()
+
     def _report(self) -> dict[str, Any]:
         p, R = self.plant.pose()
         return {
             "ok": True,
             "clock": "sim",
             "t": self.plant.now,
+            "origin": self._origin,
             "until": None if math.isinf(self._until) else self._until,
             "steps": self.steps,
             "feedback_sha256": self._hash.hexdigest(),
@@ -214,27 +261,36 @@ class LockstepDrives(PlantDrives):
 
     # ---- time ------------------------------------------------------------------------
 
-    def _frame_steps(self) -> int:
-        """The steps of the next frame when all of it may run now, else 0 (under the lock):
-        up to the next point of the frame grid or the budget, whichever comes first, and
-        only once the setpoints cover all of it (a braked drive holds on its brake: time
-        is the budget's alone)."""
+    def _frame_end(self) -> float:
+        """Where the next frame ends (under the lock): the next point of the frame grid or
+        the budget, whichever comes first."""
         dt, now = self.cfg.period, self.plant.now
         per_frame = max(1, round(self.cfg.frame / dt))
         k = round(now / dt)  # the step now is, on the 1 ms grid from 0
-        end = min((k // per_frame + 1) * per_frame * dt, self._until)
-        if not end > now:
-            return 0
-        n = math.floor((end - now) / dt + 1e-6)
-        covered = math.inf if self.plant.braked else self._covered
-        if n == 0 or covered < now + n * dt - 1e-9:  # also nothing received yet (−inf)
+        return min((k // per_frame + 1) * per_frame * dt, self._until)
+
+    def _frame_steps(self) -> int:
+        """The steps of the next frame when all of it may run now, else 0 (under the lock):
+        only once the setpoints cover all of it (a braked drive holds on its brake: time
+        is the budget's alone)."""
+        dt, now = self.cfg.period, self.plant.now
+        end = self._frame_end()
+        n = math.floor((end - now) / dt + 1e-6) if end > now else 0
+        if n == 0 or (not self.plant.braked and self._waiting_for_setpoints()):
             return 0
         return n
 
+    def _waiting_for_setpoints(self) -> bool:
+        """Whether the budget would let the next frame run but the setpoints do not yet
+        cover it (under the lock; also before any setpoint came)."""
+        end = self._frame_end()
+        return end > self.plant.now + 0.5 * self.cfg.period and self._covered < end - 1e-9
+
     def _publish(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray,
-                 R: np.ndarray) -> None:  # fmt: skip
+                 R: np.ndarray, *, world_reset: bool = False) -> None:  # fmt: skip
         """One frame: the samples t (n,), q, q̇ (n, 6) and the true pose p (n, 3), R (n, 3,
-        3), oldest first; each folded into the hash."""
+        3), oldest first; each folded into the hash. ``world_reset``: the first feedback
+        of a new world (said once: its repeats do not say it)."""
         self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
         last = {
             "t": float(t[-1]),
@@ -253,7 +309,8 @@ class LockstepDrives(PlantDrives):
             "true_rotation": R.reshape(-1, 9).tolist(),
         }
         self._last_msg = last
-        self._pub.put(encode_measured({**last, "frame": frame}, q, qd))
+        marks = {"world_reset": True} if world_reset else {}
+        self._pub.put(encode_measured({**last, **marks, "frame": frame}, q, qd))
 
     def _run(self) -> None:
         plant, dt = self.plant, self.cfg.period
@@ -303,7 +360,7 @@ class LockstepDrives(PlantDrives):
         (one that never was has not died: the service may still be starting)."""
         if self._heard_service is None:  # no service yet: nothing has died
             return self._repeat()
-        waiting_for_service = self._covered < min(self._until, self.plant.now + self.cfg.period)
+        waiting_for_service = self._waiting_for_setpoints()
         silent = time.monotonic() - self._heard_service
         if waiting_for_service and silent > self.cfg.sim_timeout and not self.plant.braked:
             self.plant.brake(f"no setpoint and no sign of the service for {silent:.1f} s")

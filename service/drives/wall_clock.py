@@ -40,12 +40,13 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from control.errors import InvalidRequestError
 from control.plant import Measurement, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
 from service.drives.plant_drives import PlantDrives, parse_setpoints
 from service.drives.stalls import StallWitness, late_by_stall
-from service.protocol import encode_measured
+from service.protocol import encode_measured, encode_reply, error_reply
 from service.realtime import realtime_thread
 
 log = logging.getLogger("prrs.sim")
@@ -95,6 +96,8 @@ class SimulatedDrives(PlantDrives):
         self.superseded: tuple[float, float] | None = None  # (first t, arrived)
         self._pub = session.declare_publisher(self.keys["feedback"])
         self._sub = session.declare_subscriber(self.keys["cmd"], self._on_cmd)
+        # A world reset is for the simulated clock's drives: here it is refused, not ignored.
+        self._reset = session.declare_queryable(self.keys["sim_reset"], self._on_reset)
         self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
 
     def start(self) -> None:
@@ -104,7 +107,17 @@ class SimulatedDrives(PlantDrives):
         self._stop.set()
         self._thread.join(timeout=2.0)
         self._sub.undeclare()
+        self._reset.undeclare()
         self.witness.close()
+
+    def _on_reset(self, query: zenoh.Query) -> None:
+        err = InvalidRequestError(
+            "sim/reset: only drives on the simulated clock start the world over; these run "
+            "on the wall clock",
+            field="clock",
+        )
+        with query:
+            query.reply(self.keys["sim_reset"], encode_reply(error_reply(err)))
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         arrived = time.monotonic()

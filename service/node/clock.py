@@ -12,8 +12,9 @@ loop. No other module of the node asks which clock it runs on.
   plan that is late anyway is retried further ahead.
 - :class:`SimClock` is for headless runs and tests, exact on any machine: the drives own
   time (:mod:`service.drives.lockstep`) and advance it only over what the setpoints cover.
-  Now is the time of the latest feedback processed; the loop runs on feedback, one message
-  at a time in order, sending setpoints a short lookahead ahead. While a request is
+  Now is the time of the latest feedback processed; the loop runs on feedback, one frame
+  at a time in order, sending setpoints a short lookahead ahead. A frame that says
+  ``world_reset`` starts the service over (:meth:`StreamLoopHost.new_world`). While a request is
   planned nothing more is sent (:meth:`SimClock.may_send`), so the simulated world waits
   for the plan and a motion starts right after what was sent, however long the plan took
   in wall time. Only the dead-peer timeout (``sim_timeout``) reads the wall clock.
@@ -106,6 +107,8 @@ class StreamLoopHost(Protocol):
     stopping: threading.Event
 
     def publish_state(self, now: float) -> None: ...
+
+    def new_world(self, msg: dict[str, Any], t: Any, q: Any, qd: Any) -> None: ...
 
     def say_alive(self, who: str, t: float) -> None: ...
 
@@ -420,7 +423,11 @@ class SimClock(Clock):
                 msg, t, q, qd = parsed
                 with lock:
                     self.t = max(self.t, float(t[-1]))
-                    sup.take(msg, t, q, qd)
+                    if msg.get("world_reset") is True:
+                        host.new_world(msg, t, q, qd)
+                        next_state = -math.inf
+                    else:
+                        sup.take(msg, t, q, qd)
                     now = self.t
                     stream.send(now)
                     sup.supervise(now)

@@ -99,6 +99,7 @@ class MotionService:
         self._planner = PlannerProcess(robot, dt=cfg.dt, model=cfg.model)
         self._checker = PlannerProcess(robot, dt=cfg.dt, model=cfg.model, nice=5)
         answer = Commands(self.ctx, self.stream, self.supervisor, self._planner, self._checker)
+        self._commands = answer
         handlers = answer.handlers()
         self.stopping = threading.Event()
         self.feedback_inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
@@ -204,6 +205,18 @@ class MotionService:
         msg = self.supervisor.state_message(now)
         self._pub_state.put(encode_stream(msg))
         self.ctx.observe("state", msg)
+
+    def new_world(self, msg: dict[str, Any], t: Any, q: Any, qd: Any) -> None:
+        """The simulated drives started the world over (``{ns}/sim/reset``; their feedback
+        says ``world_reset``): forget every fault, brake, motion, soft limit and hold, as a
+        service that just started, and hold where this first feedback of the new world
+        says. Only the simulated clock calls this."""
+        with self.ctx.lock:
+            self.stream.start_over()
+            self.supervisor.start_over()
+            self._commands.soft_limits = None
+            self.supervisor.take(msg, t, q, qd)
+        self.ctx.emit("world_reset", None, origin=float(t[-1]))
 
     def say_alive(self, who: str, t: float) -> None:
         """``{ns}/alive``: liveness while simulated time stands still."""

@@ -47,6 +47,18 @@ class Stream:
         #: Where a setpoint the guard refuses is reported (the supervisor's fault_later).
         self.refused: Callable[[str, str], None] = lambda code, message: None
 
+    def start_over(self) -> None:
+        """Forget the timeline, the brake and what was sent, as started (a new simulated
+        world): the next feedback holds where it says. A motion planned across this is not
+        started (the epoch changes); the batches' ``seq`` goes on increasing."""
+        self.timeline = None
+        self.brake = False
+        self.epoch += 1
+        self.sent.clear()
+        self.sent_until = 0.0
+        self.guard.rewind(None)
+        self._pose_estimate = None
+
     def hold_here(self, q: np.ndarray) -> None:
         """Hold where the sliders ``q`` put the platform (forward kinematics), with nothing
         planned and nothing sent: at the first feedback, and when taking over from braked

@@ -32,8 +32,13 @@ class Supervisor:
 
     def __init__(self, ctx: NodeContext, stream: Stream) -> None:
         self.ctx, self.stream = ctx, stream
+        self.start_over()
+        stream.refused = self.fault_later
+
+    def start_over(self) -> None:
+        """Forget every fault, motion and feedback: as started (a new simulated world)."""
         self.fault: dict[str, str] | None = None
-        self.goals = GoalMonitor(ctx.robot, ctx.cfg.goal)
+        self.goals = GoalMonitor(self.ctx.robot, self.ctx.cfg.goal)
         # (t, q, q̇, service time when it came) of the latest feedback
         self.feedback: tuple[float, np.ndarray, np.ndarray, float] | None = None
         self.drives_braked = False  # as the drives last reported (trip on the edge only)
@@ -43,7 +48,6 @@ class Supervisor:
         self._stops_pending: list[tuple[float, str]] = []  # (end time, reason) of stops
         self._pose_estimate: tuple[np.ndarray, np.ndarray] | None = None
         self._pose_of: tuple[np.ndarray, dict[str, list[float]]] | None = None  # q → pose
-        stream.refused = self.fault_later
 
     # ---- feedback --------------------------------------------------------------------
 

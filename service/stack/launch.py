@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 import signal
 import socket
@@ -57,6 +58,15 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def stamp(msg: dict[str, Any]) -> float:
+    """The time a recorded message is stamped with: a setpoint batch's first sample's, any
+    other's ``t`` (−inf when it has none: a malformed message a test published)."""
+    samples = msg.get("samples")
+    first = samples[0] if isinstance(samples, list) and samples else None
+    t = first.get("t") if isinstance(first, dict) else msg.get("t")
+    return float(t) if isinstance(t, int | float) and not isinstance(t, bool) else -math.inf
+
+
 class LocalStack:
     """One service, one simulated robot, one client, one recorder (see the module)."""
 
@@ -91,6 +101,7 @@ class LocalStack:
         self.feedback: list[dict[str, Any]] = []
         self.states: list[dict[str, Any]] = []
         self._lock = threading.Lock()
+        self._since = -math.inf  # messages stamped earlier are not kept (forget_before)
         try:
             self._start_all(tmp, router)
         except BaseException:  # nothing started may outlive a stack that never came up
@@ -133,7 +144,8 @@ class LocalStack:
             msg = decode(sample.payload.to_bytes())
             msg["_received"] = time.monotonic()  # for lateness and jitter measurements
             with self._lock:
-                store.append(msg)
+                if stamp(msg) >= self._since:
+                    store.append(msg)
 
         return on
 
@@ -156,6 +168,15 @@ class LocalStack:
         with self._lock:
             store = self._stores[kind]
             return store[-1] if store else None
+
+    def forget_before(self, t: float) -> None:
+        """Drop the messages stamped before time ``t`` [s] (a setpoint batch by its first
+        sample), and keep none that comes later stamped before it: the old world's, after
+        a world reset (:meth:`service.stack.runner.SimRun.reset_world`)."""
+        with self._lock:
+            self._since = t - 1e-9
+            for store in self._stores.values():
+                store[:] = [m for m in store if stamp(m) >= self._since]
 
     def stop_recording(self, *kinds: str) -> None:
         """Keep no more messages of ``kinds`` (a benchmark that must not parse a kHz of
@@ -245,7 +266,7 @@ class LocalStack:
             for s in m["samples"]:
                 t.append(s["t"])
                 rows.append([s["q"], s["qd"], s["qdd"], s["tau_ff"]])
-        a = np.asarray(rows)
+        a = np.asarray(rows).reshape(-1, 4, 6)
         return {"t": np.asarray(t), "q": a[:, 0], "qd": a[:, 1], "qdd": a[:, 2], "tau_ff": a[:, 3]}
 
     def true_pose(self) -> tuple[np.ndarray, np.ndarray]:

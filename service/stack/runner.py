@@ -60,16 +60,23 @@ class SimRun:
         wall_timeout: float = 120.0,
     ) -> None:
         robot = ("--robot", robot_file) if robot_file else ()
-        self.stack = LocalStack(
-            tmp,
-            serve_args=(*robot, *serve_args),
-            sim_args=(*robot, "--until", "0", *sim_args),
-            clock="sim",
-            record=record,
-        )
-        self.client: Client = self.stack.client
+        self._stack_args: dict[str, Any] = {
+            "serve_args": (*robot, *serve_args),
+            "sim_args": (*robot, "--until", "0", *sim_args),
+            "clock": "sim",
+            "record": record,
+        }
+        self.tmp = tmp
         self.wall_timeout = wall_timeout
+        self._start()
+
+    def _start(self) -> None:
+        self.stack = LocalStack(self.tmp, **self._stack_args)
+        self.client: Client = self.stack.client
         self.t = 0.0
+        #: Where this world's time began (0, or where the latest :meth:`reset_world` put
+        #: it): a test's origin.
+        self.t0 = 0.0
         self.events: list[dict[str, Any]] = []
         self._seq = -1
 
@@ -84,6 +91,37 @@ class SimRun:
 
     def close(self) -> None:
         self.stack.close()
+
+    def dead(self) -> list[str]:
+        """The processes of the stack that have exited ("serve", "sim"), with their
+        status, e.g. ``["serve (exit status 1)"]``; empty while all run."""
+        return [f"{w} (exit status {p.returncode})" for w, p in self.stack.procs.items()
+                if p.poll() is not None]  # fmt: skip
+
+    def restart(self) -> None:
+        """Stop what is left of the stack and start a fresh one (logs go on in ``tmp``)."""
+        self.stack.close()
+        self._start()
+
+    def reset_world(self) -> None:
+        """A new world for the next test, on the running stack: the plant at home at rest,
+        unbraked, its noise reseeded; the service as just started (no fault, brake, soft
+        limits, motion or hold of the old world); :attr:`events` and the recorded setpoints
+        and feedback emptied. Time goes on, to the next whole second (:attr:`t0`), and the
+        feedback hash restarts there (``{ns}/sim/reset``, docs/testing.md)."""
+        self.new_events()  # the old world's, so that none counts as lost
+        reply = self._ask(self.stack.keys["sim_reset"], {})
+        origin = float(reply["origin"])
+        deadline = time.monotonic() + self.wall_timeout
+        while not any(e["event"] == "world_reset" and e["detail"]["origin"] == origin
+                      for e in self.new_events()):  # fmt: skip
+            if time.monotonic() > deadline:
+                raise RunError(f"the service did not start over at t = {origin:.3f} s; logs "
+                               f"in {self.stack.tmp}")  # fmt: skip
+            time.sleep(0.001)
+        self.stack.forget_before(origin)
+        self.events = []
+        self.t = self.t0 = origin
 
     def __enter__(self) -> SimRun:
         return self
@@ -101,13 +139,16 @@ class SimRun:
         )
         if wait:
             body["wait"] = True
-        payload = json.dumps(body).encode()
-        for reply in self.stack.session.get(self.stack.keys["sim_run"], payload=payload,
+        return self._ask(self.stack.keys["sim_run"], body)
+
+    def _ask(self, key: str, body: dict[str, Any]) -> dict[str, Any]:
+        """The simulated drives' reply on ``key``; RunError if they refuse or are silent."""
+        for reply in self.stack.session.get(key, payload=json.dumps(body).encode(),
                                             timeout=70.0):  # fmt: skip
             if reply.ok is not None:
                 msg: dict[str, Any] = json.loads(reply.ok.payload.to_bytes())
                 if not msg.get("ok"):
-                    raise RunError(f"the drives refused the budget: {msg.get('error')}")
+                    raise RunError(f"the simulated drives refused: {msg.get('error')}")
                 return msg
         raise RunError(f"no reply from the simulated drives; logs in {self.stack.tmp}")
 

@@ -376,6 +376,23 @@ def test_sim_run_gets_one_reply_whatever_the_body(sim_stack: LocalStack, body: b
         assert msg["error"]["details"] == {"field": "until", "range": [0.0, 1e6]}, msg
 
 
+@settings(FUZZ, max_examples=round(100 * SCALE))
+@given(body=st.one_of(st.binary(max_size=200), json_values.map(lambda v: json.dumps(v).encode())))
+def test_sim_reset_refuses_every_body_but_the_empty_one(sim_stack: LocalStack, body: bytes) -> None:
+    """``{ns}/sim/reset`` takes ``{}`` (or nothing) only: anything else gets one reply,
+    ``invalid_request``, and the world goes on as it was (its origin stays at 0)."""
+    try:
+        empty = json.loads(body) == {} if body.strip() else True
+    except ValueError:
+        empty = False
+    if empty:
+        return
+    before = _ask(sim_stack, "sim_run", b"{}")
+    msg = _ask(sim_stack, "sim_reset", body)
+    assert msg["ok"] is False and msg["error"]["code"] == "invalid_request", msg
+    assert _ask(sim_stack, "sim_run", b"{}")["origin"] == before["origin"] == 0.0
+
+
 def test_a_refused_budget_ends_its_query_at_once(sim_stack: LocalStack) -> None:
     """A refusal finalizes its query with the reply: the asker's get returns then, not at
     its timeout (left to the garbage collector, a refused query's get took its whole

@@ -17,6 +17,7 @@ from control import UnreachableError, load_robot
 from control.errors import InvalidRequestError
 from control.pose import Pose
 from control.screws import log_so3
+from service.node.config import ServiceConfig
 from service.testing import SimRobot, sim_robot
 
 ROBOT = load_robot()
@@ -114,8 +115,9 @@ def test_stop_ends_at_rest_within_the_predicted_time(stack: SimRobot) -> None:
     stack.run_until(move["starts_at"] + 0.2)
     seq = stack.last_seq
     stop = stack.client.stop()
-    # It takes effect right after the setpoints already sent (≤ the 20 ms lookahead).
-    assert stop["starts_at"] - (move["starts_at"] + 0.2) <= 0.021
+    # It takes effect right after the setpoints already sent (≤ the lookahead).
+    cfg = ServiceConfig()
+    assert stop["starts_at"] - (move["starts_at"] + 0.2) <= cfg.sim_lookahead + cfg.dt + 1e-9
     stopped = stack.wait_event("stopped", since_seq=seq)
     assert stopped["t"] >= stop["starts_at"] + stop["duration"] - 1e-9
     st = stack.stream()

@@ -491,6 +491,18 @@ def _ended(stack: SecureStack, motion_id: str, timeout: float = 15.0) -> dict[st
     return end
 
 
+def test_only_an_operator_reaches_the_world_reset(stack: SecureStack) -> None:
+    """``sim/reset`` is for operators: theirs reaches the drives, which refuse it on the
+    wall clock with a reply; an observer's gets no reply at all."""
+    stack.ready()
+    key = stack.keys["sim_reset"]
+    replies = list(stack.operator.session.get(key, payload=b"{}", timeout=5.0))
+    answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok]
+    assert len(answers) == 1 and answers[0]["ok"] is False, answers
+    assert answers[0]["error"]["details"]["field"] == "clock"
+    assert list(stack.observer.session.get(key, payload=b"{}", timeout=1.0)) == []
+
+
 def test_an_operator_moves_the_robot(stack: SecureStack) -> None:
     """An operator's motion runs to its end, and an observer sees it happen."""
 
