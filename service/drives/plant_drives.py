@@ -2,7 +2,7 @@
 ``{ns}/cmd`` message as the drives take it, the brake, and when a braked drive re-enables.
 
 A batch with ``"brake": true`` (the service's fault stop has ended) puts the drives on
-their brakes; they stay there until a batch without it holds still where they stand. The
+their brakes; they stay there until a batch without it starts at rest where they stand. The
 two nodes differ in time: :mod:`service.drives.wall_clock` plays its setpoints in real
 time, :mod:`service.drives.lockstep` owns simulated time.
 """
@@ -68,9 +68,12 @@ class PlantDrives:
                 log.info("drives on their brakes at t = %.3f, as commanded", plant.now)
             return False
         if plant.braked:
-            still = len(batch.t) > 0 and np.abs(batch.qd).max() == 0.0
+            # A braked drive ignores motion until told to hold where it is: a batch that
+            # starts at rest where it stands. What follows in the same batch (a move planned
+            # right after the reset that released the brakes) plays on from there.
+            still = len(batch.t) > 0 and np.abs(batch.qd[0]).max() == 0.0
             if not still or np.abs(batch.q[0] - plant.measure().q).max() > REENABLE_TOLERANCE:
-                return False  # a braked drive ignores motion until told to hold where it is
+                return False
             pose = plant.pose()
             plant.reset((pose[0], pose[1]), t0=plant.now)
             log.info("drives re-enabled at t = %.3f", plant.now)

@@ -54,3 +54,14 @@ def test_a_fault_stop_ends_on_the_brakes_and_reset_releases_them(tmp_path: Path)
         assert "brake" not in last and robot.client.status()["brake"] is False
         home = robot.client.move(HOME)
         assert robot.wait(home["motion_id"])["event"] == "motion_finished"
+        # A move sent right after the reset: its first batch holds where the drives stand,
+        # which re-enables them, and the move plays on from there.
+        seq = robot.last_seq
+        pub.put(b'{"t": 0.1, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
+        robot.advance(0.01)
+        assert robot.wait_event("stopped", since_seq=seq)["detail"]["brake"] is True
+        robot.advance(0.1)
+        assert robot.drives()["braked"]
+        robot.client.reset()
+        out = robot.client.move([HOME[0], HOME[1] + 0.05, HOME[2]])
+        assert robot.wait(out["motion_id"])["event"] == "motion_finished"
