@@ -30,14 +30,19 @@ crossings of a speed profile (:func:`crossings`), ruckig's piecewise cubics
 series (:func:`limit_maxima`).
 
 The numpy code stays the reference and the fallback: ``tests/planner/test_fused.py``
-compares every loop with it (to 1e-9 relative or better). Without numba, or with
-``PRRS_NUMBA=0`` in the environment, :func:`available` is False and the planner runs the
-numpy code. The compiled code is cached next to this file (``cache=True``): the first run
-on a machine compiles for about 12 s (once), later processes load it in about 1 s.
+compares every loop with it (to 1e-9 relative or better). Which of the two a process runs
+is its choice (:func:`use_compiled`, before it plans; the service chooses by its clock):
+by default the compiled loops where numba is installed, unless ``PRRS_NUMBA=0`` is in the
+environment. numba is imported only once the compiled loops are first used: importing it
+and loading its compiled code costs a process about 1 s (0.2 s for the import, the rest on
+the first call, even from the cache), which a plan of a few milliseconds never earns back
+in a short-lived process. The compiled code is cached next to this file (``cache=True``):
+the first run on a machine compiles for about 12 s (once).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 from dataclasses import dataclass
@@ -53,20 +58,71 @@ from control.screws import exp_so3
 
 Array = NDArray[np.float64]
 
-_njit: Any = None
-try:  # numba is a dependency, but the numpy path must keep working without it
-    if os.environ.get("PRRS_NUMBA", "1") == "0":
-        raise ImportError("PRRS_NUMBA=0")
-    import numba
 
-    _njit = numba.njit(cache=True, nogil=True, error_model="numpy")
-except ImportError:  # pragma: no cover - exercised with PRRS_NUMBA=0
-    pass
+class NumbaMissingError(ImportError):
+    """The compiled loops were chosen where numba is not installed."""
+
+
+_choice: list[bool] = []  # this process's choice (use_compiled), empty until made
+
+
+def numba_installed() -> bool:
+    """Whether numba can be imported here (without importing it)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+def use_compiled(compiled: bool) -> None:
+    """Choose the compiled loops (``True``) or the numpy code for every later plan of this
+    process. Either gives the same results to 1e-9 relative (not to the bit: a process
+    that must repeat itself exactly keeps one choice). Raises :class:`NumbaMissingError`
+    for the compiled loops without numba."""
+    if compiled and not numba_installed():
+        raise NumbaMissingError("the compiled planner kernels need numba, which is missing")
+    _choice[:] = [compiled]
 
 
 def available() -> bool:
-    """Whether the compiled kernel is in use (numba importable and not disabled)."""
-    return _njit is not None
+    """Whether the compiled loops are in use: as chosen (:func:`use_compiled`), else
+    wherever numba is installed and ``PRRS_NUMBA=0`` is not in the environment."""
+    if not _choice:
+        _choice.append(os.environ.get("PRRS_NUMBA", "1") != "0" and numba_installed())
+    return _choice[0]
+
+
+@dataclass(frozen=True)
+class _Compiled:
+    """The numba dispatchers of the loops below (see :func:`_compiled`)."""
+
+    samples: Any
+    omega: Any
+    maxima: Any
+    cubic: Any
+    rotations: Any
+    table: Any
+    crossings: Any
+    projected: Any
+
+
+@lru_cache(maxsize=1)
+def _compiled() -> _Compiled:
+    """numba, imported and applied on first use (module docstring)."""
+    global _left_coefficients, _omega_rate
+    import numba
+
+    njit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    # The omega loop calls these two: as module globals, compiled, when it compiles.
+    _left_coefficients = njit(_left_coefficients)
+    _omega_rate = njit(_omega_rate)
+    return _Compiled(
+        samples=njit(_kernel),
+        omega=njit(_omega_kernel),
+        maxima=njit(_maxima_kernel),
+        cubic=njit(_cubic_kernel),
+        rotations=njit(_rotations_kernel),
+        table=njit(_table_kernel),
+        crossings=njit(_crossings_kernel),
+        projected=njit(_projected_kernel),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -403,9 +459,6 @@ def _kernel(
             screen[k] = 1 if np.sqrt(fro * fi) <= max_cond else 0
 
 
-_compiled = _njit(_kernel) if _njit is not None else None
-
-
 @dataclass(frozen=True, eq=False)
 class Mapped:
     """What :func:`map_samples` gives: the IK of every sample and its slider commands."""
@@ -434,9 +487,9 @@ def map_samples(
     ``kernel`` selects the implementation (default the compiled one); passing
     :func:`_kernel` itself runs the same loop interpreted, for tests on a few samples.
     """
-    fn = kernel if kernel is not None else _compiled
-    if fn is None:
-        raise RuntimeError("the compiled kernel is not available (numba missing or disabled)")
+    if kernel is None and not numba_installed():
+        raise NumbaMissingError("the compiled kernel is not available (numba missing)")
+    fn = kernel if kernel is not None else _compiled().samples
     p = np.ascontiguousarray(position, dtype=float).reshape(-1, 3)
     n = len(p)
     R = np.ascontiguousarray(rotation, dtype=float).reshape(n, 3, 3)
@@ -561,12 +614,6 @@ def _omega_kernel(
         w3[k, 2] = (h2 - l2) / (2 * eps)
 
 
-if _njit is not None:
-    _left_coefficients = _njit(_left_coefficients)
-    _omega_rate = _njit(_omega_rate)
-    _omega_compiled = _njit(_omega_kernel)
-
-
 def omega_terms(
     phi: Array, f1: Array, f2: Array, f3: Array, eps: float, *, taylor: bool = False
 ) -> tuple[Array, Array, Array]:
@@ -576,7 +623,7 @@ def omega_terms(
     n = len(phi)
     w1, w2, w3 = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     args = [np.ascontiguousarray(x, dtype=float) for x in (phi, f1, f2, f3)]
-    _omega_compiled(*args, float(eps), 1.0 if taylor else 0.0, _SERIES, w1, w2, w3)
+    _compiled().omega(*args, float(eps), 1.0 if taylor else 0.0, _SERIES, w1, w2, w3)
     return w1, w2, w3
 
 
@@ -627,18 +674,13 @@ def _cubic_kernel(
         out[k, 18 + col] = 0.0 if tk >= starts[n_seg] else j[i]
 
 
-if _njit is not None:
-    _maxima_compiled = _njit(_maxima_kernel)
-    _cubic_compiled = _njit(_cubic_kernel)
-
-
 def limit_maxima(
     qd: Array, qdd: Array, qddd: Array, tau: Array, tw: Array, ac: Array, jk: Array
 ) -> tuple[Array, NDArray[np.int64]]:
     """(10,) maxima and (10,) their samples of the limited series (see :func:`_maxima_kernel`)."""
     value, index = np.empty(10), np.empty(10, dtype=np.int64)
     args = [np.ascontiguousarray(x, dtype=float) for x in (qd, qdd, qddd, tau, tw, ac, jk)]
-    _maxima_compiled(*args, value, index)
+    _compiled().maxima(*args, value, index)
     return value, index
 
 
@@ -648,7 +690,7 @@ def piecewise_cubics(segments: list[tuple[Array, Array, Array, Array, Array]], t
     out = np.empty((len(t), 24))
     tt = np.ascontiguousarray(t, dtype=float)
     for col, seg in enumerate(segments):
-        _cubic_compiled(*(np.ascontiguousarray(x, dtype=float) for x in seg), tt, out, col)
+        _compiled().cubic(*(np.ascontiguousarray(x, dtype=float) for x in seg), tt, out, col)
     return out
 
 
@@ -686,10 +728,6 @@ def _rotations_kernel(phi: Array, R0: Array, out: Array) -> None:
                 out[k, i, j] = E[i][0] * R0[0, j] + E[i][1] * R0[1, j] + E[i][2] * R0[2, j]
 
 
-if _njit is not None:
-    _rotations_compiled = _njit(_rotations_kernel)
-
-
 def rotations(phi: Array, R0: Array) -> Array:
     """(N, 3, 3) exp(φ) R0 for rotation vectors φ (N, 3): compiled
     ``control.screws.exp_so3(phi) @ R0`` when available."""
@@ -697,7 +735,7 @@ def rotations(phi: Array, R0: Array) -> Array:
         out: Array = exp_so3(phi) @ R0
         return out
     res = np.empty((len(phi), 3, 3))
-    _rotations_compiled(
+    _compiled().rotations(
         np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(R0, dtype=float), res
     )
     return res
@@ -733,10 +771,6 @@ def _table_kernel(
             out[k, a] = Y[i0, a] + t * (Y[i1, a] - Y[i0, a])
 
 
-if _njit is not None:
-    _table_compiled = _njit(_table_kernel)
-
-
 def table_at(
     s: Array, knots: Array, n: Array, offset: Array, Y: Array, herm: Array, deriv: Array,
     lin: Array,
@@ -745,7 +779,7 @@ def table_at(
     out = np.empty((len(s), Y.shape[1]))
     ints = (np.ascontiguousarray(x, dtype=np.int64) for x in (n, offset, herm, deriv, lin))
     n_, off_, herm_, deriv_, lin_ = ints
-    _table_compiled(
+    _compiled().table(
         np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(knots, dtype=float), n_,
         off_, Y, herm_, deriv_, lin_, out,
     )  # fmt: skip
@@ -778,15 +812,11 @@ def _crossings_kernel(s: Array, v: Array, a: Array, h: float, targets: Array, ou
         out[m] = k * h + tau
 
 
-if _njit is not None:
-    _crossings_compiled = _njit(_crossings_kernel)
-
-
 def crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> Array:
     """Compiled :func:`planner.retime._crossings` (see :func:`_crossings_kernel`)."""
     out = np.empty(len(targets))
     s, v, a = (np.ascontiguousarray(x, dtype=float) for x in nodes)
-    _crossings_compiled(s, v, a, float(h), np.ascontiguousarray(targets, dtype=float), out)
+    _compiled().crossings(s, v, a, float(h), np.ascontiguousarray(targets, dtype=float), out)
     return out
 
 
@@ -814,10 +844,6 @@ def _projected_kernel(
         out[m, 2] = w0 * y3[m, 0] + w1 * y3[m, 1] + w2 * y3[m, 2]
 
 
-if _njit is not None:
-    _projected_compiled = _njit(_projected_kernel)
-
-
 def projected(
     y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array
 ) -> tuple[Array, Array, Array]:
@@ -826,5 +852,5 @@ def projected(
     out = np.empty((len(y1), 3))
     ys = [np.ascontiguousarray(y, dtype=float) for y in (y1, y2, y3)]
     cs = [np.ascontiguousarray(c, dtype=float).reshape(-1) for c in (c1, c2, c3)]
-    _projected_compiled(*ys, *cs, out)
+    _compiled().projected(*ys, *cs, out)
     return out[:, 0:1], out[:, 1:2], out[:, 2:3]
