@@ -176,6 +176,14 @@ def cmd_paper_cases(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_inspect(args: argparse.Namespace) -> int:
+    # Imported when run: pyarrow and rerun take 0.4 s, which every other command (and every
+    # process of a stack) would pay for while it builds its parser.
+    from service.diagnostics.inspect import cmd_inspect as inspect
+
+    return inspect(args)
+
+
 def add_offline_commands(sub: Any) -> None:
     """Register the offline subcommands on the ``prrs`` parser."""
     p = sub.add_parser("robot", help="show the loaded robot description")
@@ -221,8 +229,6 @@ def add_offline_commands(sub: Any) -> None:
     add_robot(p)
     p.add_argument("--out", default="paper_cases", metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_paper_cases)
-
-    from service.diagnostics.inspect import cmd_inspect
 
     p = sub.add_parser("inspect", help="summary of a recording of `prrs serve --rerun-save`")
     p.add_argument("file", metavar="FILE.rrd")
