@@ -53,10 +53,21 @@ def _wait_for_signal() -> None:
 def cmd_serve(args: argparse.Namespace) -> int:
     from service.node import MotionService, ServiceConfig
     from service.node.outcomes import GoalTolerance
+    from service.node.planning import prepare
 
     set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     robot = load_robot(args.robot)
+    cfg = ServiceConfig(
+        feedback_timeout=args.feedback_timeout,
+        following_error_limit=args.following_error_limit,
+        clock=args.clock,
+        sim_timeout=args.sim_timeout,
+        goal=GoalTolerance(position=args.goal_tolerance, time=args.goal_time),
+    )
+    # Forked from this warm process while it has no other thread: before the zenoh session
+    # and the recorder start theirs (service.node.planning).
+    planners = prepare(robot, cfg, fork=True)
     recorder = None
     if args.rerun_save or args.rerun_connect or args.rerun_spawn:
         from service.diagnostics.recorder import recorder_from_args
@@ -71,14 +82,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     observers: list[Callable[[str, dict[str, Any]], None]] = [] if recorder is None else [recorder]
     try:
         with open_session(config_from_args(args, "service")) as session:
-            cfg = ServiceConfig(
-                feedback_timeout=args.feedback_timeout,
-                following_error_limit=args.following_error_limit,
-                clock=args.clock,
-                sim_timeout=args.sim_timeout,
-                goal=GoalTolerance(position=args.goal_tolerance, time=args.goal_time),
+            svc = MotionService(
+                robot, session, args.robot_id, cfg, observers=observers, planners=planners
             )
-            svc = MotionService(robot, session, args.robot_id, cfg, observers=observers)
             if recorder is not None:  # time 0 of the recording is now on the service clock
                 recorder.set_clock(svc.now)
             freeze_heap()

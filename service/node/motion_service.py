@@ -29,20 +29,16 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import zenoh
 
 from control.errors import InvalidRequestError, PrrsError
 from control.robot import Robot
-from planner.ptp import plan_stop
-from planner.request import parse_request
-from planner.trajectory import PlatformState
 from service.node.clock import make_clock
 from service.node.config import ServiceConfig
 from service.node.context import NodeContext, Observer
 from service.node.events import EventLog
 from service.node.handlers import Commands
-from service.node.planning import PlannerProcess
+from service.node.planning import PlannerProcess, prepare
 from service.node.stream import Stream
 from service.node.supervisor import Supervisor
 from service.protocol import (
@@ -71,11 +67,17 @@ class MotionService:
         config: ServiceConfig | None = None,
         *,
         observers: list[Observer] | None = None,
+        planners: tuple[PlannerProcess, PlannerProcess] | None = None,
     ) -> None:
         """``observers`` are called as ``fn(kind, message)`` with kind "cmd", "state",
         "event", "feedback" (the protocol messages) or "plan" (``{"motion_id", "start",
-        "trajectory"}``), on the thread that made the message: they must only enqueue."""
+        "trajectory"}``), on the thread that made the message: they must only enqueue.
+        ``planners``: the workers for motions and checks, from
+        :func:`~service.node.planning.prepare` in a process
+        that had no thread yet (forked, fast); by default they are spawned here."""
         cfg = config or ServiceConfig()
+        if planners is None:
+            planners = prepare(robot, cfg, fork=False)
         self.robot, self.session, self.cfg = robot, session, cfg
         self.keys = keys(robot_id)
         clock = make_clock(cfg)
@@ -96,8 +98,7 @@ class MotionService:
         self.stream = Stream(self.ctx, pub_cmd)
         self.supervisor = Supervisor(self.ctx, self.stream)
         # Checks are advisory: they plan in a process of their own, below the motions'.
-        self._planner = PlannerProcess(robot, dt=cfg.dt, model=cfg.model)
-        self._checker = PlannerProcess(robot, dt=cfg.dt, model=cfg.model, nice=5)
+        self._planner, self._checker = planners
         answer = Commands(self.ctx, self.stream, self.supervisor, self._planner, self._checker)
         handlers = answer.handlers()
         self.stopping = threading.Event()
@@ -117,7 +118,6 @@ class MotionService:
             threading.Thread(target=self._serve, args=(n, fn), name=f"prrs-{n}", daemon=True)
             for n, fn in handlers.items()
         ]
-        self._warm_up()
 
     @property
     def fault(self) -> dict[str, str] | None:
@@ -126,14 +126,6 @@ class MotionService:
     def now(self) -> float:
         """The service clock [s] (see :meth:`NodeContext.now`)."""
         return self.ctx.now()
-
-    def _warm_up(self) -> None:
-        """Plan a stop once before serving (stops are planned here, never behind a motion in
-        the planner process): the first plan of a process pays for caches and imports."""
-        rest = PlatformState.at_rest(self.robot.home)
-        target = {"position": list(np.add(self.robot.home.position, [0.0, 1e-3, 0.0]))}
-        move = self._planner.plan(parse_request({"kind": "ptp", "target": target}), rest)
-        plan_stop(self.robot, move.state(len(move.t) // 2))
 
     # ---- lifecycle -------------------------------------------------------------------
 

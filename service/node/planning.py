@@ -4,10 +4,21 @@ A plan is CPU-bound Python and C-extension work (ruckig, toppra, OSQP, the batch
 dynamics of every sample) that holds the interpreter lock for most of its run. Planned on
 a thread of the service, 50 clients' checks kept the setpoint stream from the lock long
 enough for the drives to brake (measured: setpoints up to 180 ms late, with a 20 ms
-lookahead). Here each :class:`PlannerProcess` is one worker process, started with
-``spawn`` (the service's zenoh threads must not be forked), at a lower priority than the
-service; the service sends it a validated request and a start state and gets back the
-trajectory, or the planner's typed error (both pickle).
+lookahead). Here each :class:`PlannerProcess` is one worker process at a lower priority
+than the service; the service sends it a validated request and a start state and gets
+back the trajectory, or the planner's typed error (both pickle).
+
+How a worker starts is most of the service's start-up. ``prrs serve`` warms itself up
+(:func:`warm_up`: the first plan of a process pays for imports and caches) and then forks
+both workers (:func:`start_planners`), before it opens its zenoh session: a fork copies
+the warm process in milliseconds, where ``spawn`` started a fresh interpreter that
+imported and warmed up for seconds, one worker after the other. A process with zenoh's
+threads must not fork (a thread's lock held at the fork stays held in the child): a
+restart after a worker died, and a service made on an open session, spawn their workers.
+Which kernels a worker plans with is the service's choice, by its clock
+(:func:`compiled_for`). Paths (toppra, OSQP and scipy: about 1.5 s to import) are warmed
+up before serving on the wall clock, where a slow first plan would delay a motion; on the
+simulated clock time waits for the plan, and they load with the first path.
 
 Checks (:meth:`PlannerProcess.summary`) come from any number of clients at once and must
 not wait behind a queue of seconds. Three things keep their replies quick:
@@ -41,28 +52,48 @@ import numpy as np
 
 from control.errors import PlanningFailedError, PrrsError
 from control.robot import Robot
+from planner import fused
 from planner.plan import plan
+from planner.ptp import plan_stop
 from planner.request import MotionRequest, parse_request
 from planner.trajectory import PlatformState, Trajectory
+from service.node.config import ServiceConfig
 from service.realtime import children_ignore_sigint, die_with_parent, freeze_heap, set_nice
 
 _worker: tuple[Robot, float, str] | None = None  # (robot, dt, model) of this worker
 
 
-def _initialize(robot: Robot, dt: float, model: str, nice: int) -> None:
+def compiled_for(clock: str) -> bool:
+    """Whether a service on ``clock`` plans with the compiled kernels (planner.fused): on
+    the wall clock, where a plan's milliseconds delay a motion, wherever numba is
+    installed; never on the simulated clock, where time waits for the plan anyway, and
+    where a run must come out the same to the bit on a host with numba or without."""
+    return clock == "wall" and fused.numba_installed()
+
+
+def warm_up(robot: Robot, *, dt: float, model: str, paths: bool) -> None:
+    """Plan a ptp, a stop from its middle and (with ``paths``) a path once: the first plan
+    of a process pays for imports and caches."""
+    home = PlatformState.at_rest(robot.home)
+    near = {"position": list(np.add(robot.home.position, [0.0, 1e-3, 0.0]))}
+    move = plan(robot, parse_request({"kind": "ptp", "target": near}), home, dt=dt, model=model)
+    plan_stop(robot, move.state(len(move.t) // 2))
+    if paths:
+        path = [{"position": list(robot.home.position)}, near]
+        plan(robot, parse_request({"kind": "path", "waypoints": path}), home, dt=dt, model=model)
+
+
+def _initialize(robot: Robot, dt: float, model: str, nice: int, compiled: bool, warm: bool) -> None:
     global _worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service's to handle (a restart from
     # a thread other than the main one starts the worker without children_ignore_sigint)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker has the service's handler
     die_with_parent()
     set_nice(nice)  # below the service and its streaming thread, which run at -15
+    fused.use_compiled(compiled)
     _worker = (robot, dt, model)
-    # The first plan of a process pays for imports and caches (toppra, OSQP and scipy load
-    # with the first path: seconds): pay it before serving.
-    home = PlatformState.at_rest(robot.home)
-    near = {"position": list(np.add(robot.home.position, [0.0, 1e-3, 0.0]))}
-    _plan(parse_request({"kind": "ptp", "target": near}), home)
-    path = [{"position": list(robot.home.position)}, near]
-    _plan(parse_request({"kind": "path", "waypoints": path}), home)
+    if warm:  # spawned: a fresh interpreter (a forked worker is as warm as the service)
+        warm_up(robot, dt=dt, model=model, paths=compiled)
     freeze_heap()
 
 
@@ -115,11 +146,19 @@ class PlannerProcess:
         dt: float,
         model: str,
         nice: int = 0,
+        compiled: bool | None = None,
+        fork: bool = False,
         max_wait: float = 0.12,
         cache_size: int = 256,
     ) -> None:
-        self._args = (robot, dt, model, nice)
-        self._pool = self._start()
+        """``compiled``: the worker's kernels (default: this process's, planner.fused).
+        ``fork``: fork the worker from this process, which must be warmed up
+        (:func:`warm_up`) and have no thread but the main one; else spawn it, and it warms
+        up itself. The worker starts now; :meth:`wait_ready` waits for it (any request
+        queues behind its start-up)."""
+        compiled = fused.available() if compiled is None else compiled
+        self._args = (robot, dt, model, nice, compiled)
+        self._pool, self._ready = self._start(fork)
         self.max_wait = max_wait  # [s] longest expected queueing of a check
         self._cache_size = cache_size
         self._lock = threading.RLock()  # a restart may happen with it held
@@ -133,17 +172,20 @@ class PlannerProcess:
         self._submitted: dict[bytes, float] = {}
         self.hits = self.shared = self.planned = self.refused = 0
 
-    def _start(self) -> ProcessPoolExecutor:
+    def _start(self, fork: bool) -> tuple[ProcessPoolExecutor, Future[bool]]:
         pool = ProcessPoolExecutor(
             max_workers=1,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=multiprocessing.get_context("fork" if fork else "spawn"),
             initializer=_initialize,
-            initargs=self._args,
+            initargs=(*self._args, not fork),
         )
         with children_ignore_sigint():  # a Ctrl-C is the service's: it shuts the pool down
             ready = pool.submit(_ready)  # starts the worker process
-        ready.result()  # started and warmed up before the first request
-        return pool
+        return pool, ready
+
+    def wait_ready(self) -> None:
+        """Wait until the worker has started and warmed up (raises what its start raised)."""
+        self._ready.result()
 
     def plan(self, request: MotionRequest, start: PlatformState) -> Trajectory:
         """The trajectory of ``request`` from ``start``; raises what the planner raises
@@ -234,13 +276,30 @@ class PlannerProcess:
         with self._lock:
             if self._pool is broken:  # once, whichever waiting thread gets here first
                 broken.shutdown(wait=False, cancel_futures=True)
-                self._pool = self._start()
+                self._pool, self._ready = self._start(fork=False)  # zenoh's threads run
+                self._ready.result()
 
     def _call(self, fn: Any, *args: Any) -> Any:
         return self._result(self._submit(fn, *args))
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the worker: what is queued is cancelled; a plan under way is not waited for
+        (the worker exits once it is done, or with the service: die_with_parent)."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def start_planners(
+    robot: Robot, *, dt: float, model: str, compiled: bool, fork: bool
+) -> tuple[PlannerProcess, PlannerProcess]:
+    """The service's two workers, for motions and (at a lower priority) for checks, both
+    started and warmed up; ``fork`` as for :class:`PlannerProcess`."""
+    motions = PlannerProcess(robot, dt=dt, model=model, compiled=compiled, fork=fork)
+    if fork:  # the next fork once the first pool's threads are idle, holding no lock
+        motions.wait_ready()
+    checks = PlannerProcess(robot, dt=dt, model=model, nice=5, compiled=compiled, fork=fork)
+    motions.wait_ready()
+    checks.wait_ready()
+    return motions, checks
 
 
 def _replay(hit: tuple[bool, Any]) -> dict[str, object]:
@@ -249,3 +308,19 @@ def _replay(hit: tuple[bool, Any]) -> dict[str, object]:
     if ok:
         return dict(value)
     raise pickle.loads(value)
+
+
+def prepare(
+    robot: Robot, cfg: ServiceConfig, *, fork: bool
+) -> tuple[PlannerProcess, PlannerProcess]:
+    """What a service needs before it serves: this process's kernels chosen by the clock
+    (:func:`compiled_for`), warmed up (stops are planned here, never
+    behind a motion in a worker), and its two planner workers started. ``fork``: fork them
+    from this process, which must have no thread but the main one yet (``prrs serve`` calls
+    this before it opens its zenoh session); else spawn them."""
+    compiled = compiled_for(cfg.clock)
+    fused.use_compiled(compiled)
+    warm_up(robot, dt=cfg.dt, model=cfg.model, paths=compiled and fork)
+    if fork:  # the workers inherit the warm heap; nothing built so far is garbage
+        freeze_heap()
+    return start_planners(robot, dt=cfg.dt, model=cfg.model, compiled=compiled, fork=fork)
