@@ -50,11 +50,15 @@ def make_config(
     listen: Sequence[str] | None = None,
     connect: Sequence[str] | None = None,
     role: str = "client",
+    wait_for_peers: bool = True,
 ) -> zenoh.Config:
     """A zenoh config for ``role`` "service" (listens) or "client" (connects).
 
     Without a file and without flags, the service listens on :data:`DEFAULT_ENDPOINT` and
-    everything else connects to it.
+    everything else connects to it. ``wait_for_peers=False`` (without a file): opening the
+    session does not wait for its connections (zenoh's scouting delay, often the whole
+    0.5 s of it), for a node that does not need them the moment it opens: the simulated
+    drives, which publish all along, and a stack's recorder, which asks until it is answered.
     """
     try:
         conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
@@ -64,6 +68,13 @@ def make_config(
         conf.insert_json5("mode", json.dumps("peer"))
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
+        # A peer that connects before the other side listens (processes of a stack start
+        # together) retries after 50 ms, then twice as long each time up to zenoh's 4 s;
+        # zenoh's first retry comes after 1 s, the whole start-up of a stack.
+        conf.insert_json5(
+            "connect/retry",
+            json.dumps({"period_init_ms": 50, "period_max_ms": 4000, "period_increase_factor": 2}),
+        )
         if listen is None and connect is None:
             if role == "service":
                 listen = [DEFAULT_ENDPOINT]
@@ -71,6 +82,8 @@ def make_config(
                 connect = [DEFAULT_ENDPOINT]
         if listen is None:
             listen = []  # clients and drives open no port of their own by default
+        if not wait_for_peers:
+            conf.insert_json5("scouting/delay", "0")
     if listen is not None:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect is not None:
@@ -78,7 +91,13 @@ def make_config(
     return conf
 
 
-def config_from_args(args: argparse.Namespace, role: str) -> zenoh.Config:
+def config_from_args(
+    args: argparse.Namespace, role: str, *, wait_for_peers: bool = True
+) -> zenoh.Config:
     return make_config(
-        config_file=args.zenoh_config, listen=args.listen, connect=args.connect, role=role
+        config_file=args.zenoh_config,
+        listen=args.listen,
+        connect=args.connect,
+        role=role,
+        wait_for_peers=wait_for_peers,
     )
