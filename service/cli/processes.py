@@ -126,35 +126,52 @@ def plant_config_from_args(args: argparse.Namespace, origin: float) -> PlantConf
     )
 
 
-def _real_time_drives(args: argparse.Namespace, robot: Robot, session: zenoh.Session) -> Drives:
+#: Drives on an open zenoh session.
+OnSession = Callable[[zenoh.Session], "Drives"]
+
+
+def _real_time_drives(args: argparse.Namespace, robot: Robot) -> OnSession:
     from service.drives.wall_clock import SimConfig, SimulatedDrives
 
-    plant = plant_config_from_args(args, origin=time.monotonic())
     cfg = SimConfig(watchdog_timeout=args.watchdog)
-    return SimulatedDrives(robot, session, args.robot_id, cfg, plant)
+
+    def on(session: zenoh.Session) -> Drives:
+        plant = plant_config_from_args(args, origin=time.monotonic())
+        return SimulatedDrives(robot, session, args.robot_id, cfg, plant)
+
+    return on
 
 
-def _lockstep_drives(args: argparse.Namespace, robot: Robot, session: zenoh.Session) -> Drives:
+def _lockstep_drives(args: argparse.Namespace, robot: Robot) -> OnSession:
     from service.drives.lockstep import LockstepConfig, LockstepDrives
 
     plant = plant_config_from_args(args, origin=0.0)  # simulated time starts at 0
     cfg = LockstepConfig(sim_timeout=args.sim_timeout, until=args.until, pace=args.pace)
-    return LockstepDrives(robot, session, args.robot_id, cfg, plant)
+    return lambda session: LockstepDrives(robot, session, args.robot_id, cfg, plant)
 
 
-#: The simulated drives by the clock they run on (``prrs sim --clock``).
-DRIVES: dict[str, Callable[[argparse.Namespace, Robot, zenoh.Session], Drives]] = {
+#: The simulated drives by the clock they run on (``prrs sim --clock``), in two steps: the
+#: imports (the plant: MuJoCo, 0.5 s), then the drives on a session.
+DRIVES: dict[str, Callable[[argparse.Namespace, Robot], OnSession]] = {
     "wall": _real_time_drives,
     "sim": _lockstep_drives,
 }
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    import os
+
+    # The drives never render: MuJoCo need not load its OpenGL window library (0.1 s).
+    os.environ.setdefault("MUJOCO_GL", "disable")
     set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     robot = load_robot(args.robot)
-    with open_session(config_from_args(args, "client")) as session:
-        sim = DRIVES[args.clock](args, robot, session)
+    # Imported before the session connects: a peer that connects before the service
+    # listens waits 0.5 s in zenoh.open and then for a retry; the service is usually up by
+    # the time the imports are done.
+    drives = DRIVES[args.clock](args, robot)
+    with open_session(config_from_args(args, "client", wait_for_peers=False)) as session:
+        sim = drives(session)
         freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
