@@ -47,7 +47,7 @@ def _wait_listening(endpoint: str, timeout: float = 60.0) -> None:
         with socket.socket() as sock:
             if sock.connect_ex((host, int(port))) == 0:
                 return
-        time.sleep(0.05)
+        time.sleep(0.005)
     raise TimeoutError(f"nothing listens on {endpoint} after {timeout:g} s")
 
 
@@ -116,7 +116,7 @@ class LocalStack:
         conf = (
             zenoh.Config.from_file(str(self._client_conf))
             if router
-            else make_config(connect=listening)
+            else make_config(connect=listening, wait_for_peers=False)  # wait_ready asks
         )
         self.session = zenoh.open(conf)
         self._stores = {"cmd": self.cmd, "events": self.events, "feedback": self.feedback,
@@ -212,9 +212,9 @@ class LocalStack:
                 s = self.client.status()
                 if s.get("pose") is not None and s.get("q_cmd") is not None:
                     return s
-            except Exception:
+            except Exception:  # not answering yet (the client's session is still connecting)
                 pass
-            time.sleep(0.2)
+            time.sleep(0.01)
         raise TimeoutError(f"stack not ready; logs in {self.tmp}")
 
     def wait_event(
@@ -254,8 +254,12 @@ class LocalStack:
         return np.asarray(fb["true_position"]), np.asarray(fb["true_rotation"]).reshape(3, 3)
 
     def close(self) -> None:
-        for which in list(self.procs):
-            self.kill(which, signal.SIGTERM)
+        # All at once, then wait: each process takes its time to stop, in parallel.
+        procs = [self.procs.pop(which) for which in list(self.procs)]
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            p.wait(timeout=10)
         for s in self._subs.values():
             s.undeclare()
         self.client.close()
