@@ -125,8 +125,9 @@ class StallWitness:
             return np.asarray(self._stalls, dtype=float).reshape(-1, 2)
 
     def close(self) -> None:
-        for proc in self._procs:
+        for proc in self._procs:  # all at once, then wait for them together
             proc.terminate()
+        for proc in self._procs:
             proc.join(timeout=2.0)
         self._conn.close()
 
