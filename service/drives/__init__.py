@@ -4,5 +4,6 @@
 - :mod:`service.drives.lockstep`: on the simulated clock, owning time (``--clock sim``);
 - :mod:`service.drives.plant_drives`: what both share (the plant, the ``{ns}/cmd``
   message as drive samples, the brake and re-enabling);
-- :mod:`service.drives.stalls`: the host-stall witness of the real-time drives.
+- :mod:`service.drives.stalls`: the host-stall witness of the real-time drives (its
+  loop, in the witness processes: :mod:`service.drives.witness`).
 """

@@ -3,11 +3,12 @@ late by one from a setpoint the service sent late.
 
 This 2-vCPU VM freezes now and then as a whole: two threads at SCHED_FIFO priority, one
 pinned to each vCPU and doing nothing but sleep 1 ms, both see the same gaps of 10-100 ms
-at the same instants, about twice a second, with the machine otherwise idle (measured with
-the witness below; the kernel log says ``hrtimer: interrupt took 50315263 ns``). No
-process of the guest can run during such a freeze, so a setpoint due inside it reaches
-the drives late however early the service meant to send it. A real drive runs on its own
-hardware; our simulated drives run in the frozen guest too.
+at the same instants, about twice a second, with the machine otherwise idle (measured
+with the witness, :mod:`service.drives.witness`; the kernel log says ``hrtimer:
+interrupt took 50315263 ns``). No process of the guest can run during such a freeze, so
+a setpoint due inside it reaches the drives late however early the service meant to send
+it. A real drive runs on its own hardware; our simulated drives run in the frozen guest
+too.
 
 So the drives count every late setpoint, and also those the stalls explain: a setpoint
 due at t that arrived at r > t is *late by host stalls* when its lateness r − t is at most
@@ -31,42 +32,17 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import signal
 import threading
-import time
 from collections import deque
-from multiprocessing.connection import Connection
 
 import numpy as np
 from numpy.typing import NDArray
 
-from service.realtime import children_ignore_sigint, die_with_parent
+from service.drives.witness import witness
+from service.realtime import children_ignore_sigint
 
 #: A gap of the witness's sleep loop beyond its period plus this [s] is reported as a stall.
 THRESHOLD = 0.003
-
-
-def _witness(conn: Connection, cpu: int, period: float, threshold: float) -> None:
-    """The witness loop (child process on one CPU): sleep ``period``, report longer gaps."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # its parent's to handle; it dies with it
-    die_with_parent()
-    os.sched_setaffinity(0, {cpu})
-    try:
-        os.sched_setscheduler(
-            0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(os.SCHED_FIFO))
-        )
-    except (AttributeError, OSError):
-        pass
-    last = time.monotonic()
-    while True:
-        time.sleep(period)
-        now = time.monotonic()
-        if now - last > period + threshold:
-            try:
-                conn.send((last + period, now))
-            except (BrokenPipeError, OSError):
-                return
-        last = now
 
 
 class StallWitness:
@@ -86,7 +62,7 @@ class StallWitness:
         ours, theirs = ctx.Pipe(duplex=False)
         self._procs = [
             ctx.Process(
-                target=_witness,
+                target=witness,
                 args=(theirs, cpu, period, THRESHOLD),
                 name=f"prrs-stall-witness-{cpu}",
                 daemon=True,
