@@ -69,11 +69,12 @@ def make_config(
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
         # A peer that connects before the other side listens (processes of a stack start
-        # together) retries after 50 ms, then twice as long each time up to zenoh's 4 s;
-        # zenoh's first retry comes after 1 s, the whole start-up of a stack.
+        # together) retries after 50 ms, then twice as long each time up to 0.5 s: zenoh's
+        # 1 s, then up to 4 s, is longer than a stack's whole start-up, and a service that
+        # takes seconds to warm up was found up to 3 s after it listened.
         conf.insert_json5(
             "connect/retry",
-            json.dumps({"period_init_ms": 50, "period_max_ms": 4000, "period_increase_factor": 2}),
+            json.dumps({"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 2}),
         )
         if listen is None and connect is None:
             if role == "service":
