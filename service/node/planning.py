@@ -148,17 +148,20 @@ class PlannerProcess:
         nice: int = 0,
         compiled: bool | None = None,
         fork: bool = False,
+        wait: bool = True,
         max_wait: float = 0.12,
         cache_size: int = 256,
     ) -> None:
         """``compiled``: the worker's kernels (default: this process's, planner.fused).
         ``fork``: fork the worker from this process, which must be warmed up
         (:func:`warm_up`) and have no thread but the main one; else spawn it, and it warms
-        up itself. The worker starts now; :meth:`wait_ready` waits for it (any request
-        queues behind its start-up)."""
+        up itself. ``wait``: return once the worker is ready, else at once (any request
+        queues behind its start-up; :meth:`wait_ready` waits)."""
         compiled = fused.available() if compiled is None else compiled
         self._args = (robot, dt, model, nice, compiled)
         self._pool, self._ready = self._start(fork)
+        if wait:
+            self.wait_ready()
         self.max_wait = max_wait  # [s] longest expected queueing of a check
         self._cache_size = cache_size
         self._lock = threading.RLock()  # a restart may happen with it held
@@ -293,10 +296,12 @@ def start_planners(
 ) -> tuple[PlannerProcess, PlannerProcess]:
     """The service's two workers, for motions and (at a lower priority) for checks, both
     started and warmed up; ``fork`` as for :class:`PlannerProcess`."""
-    motions = PlannerProcess(robot, dt=dt, model=model, compiled=compiled, fork=fork)
-    if fork:  # the next fork once the first pool's threads are idle, holding no lock
-        motions.wait_ready()
-    checks = PlannerProcess(robot, dt=dt, model=model, nice=5, compiled=compiled, fork=fork)
+    # Spawned, both start at once; forked, the second once the first pool's threads are
+    # idle, holding no lock.
+    motions = PlannerProcess(robot, dt=dt, model=model, compiled=compiled, fork=fork, wait=fork)
+    checks = PlannerProcess(
+        robot, dt=dt, model=model, nice=5, compiled=compiled, fork=fork, wait=False
+    )
     motions.wait_ready()
     checks.wait_ready()
     return motions, checks

@@ -4,9 +4,13 @@ and motions are never refused. One real worker process; no zenoh."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -125,3 +129,49 @@ def test_a_check_that_would_wait_too_long_is_refused_busy(proc: PlannerProcess) 
         proc.max_wait = old
     # Not cached: once the planner is free the same check is planned.
     assert proc.summary(_ptp(0.003 * k), HOME)["kind"] == "ptp"  # type: ignore[arg-type]
+
+
+_FORKED = """
+import json, multiprocessing, os, signal, sys
+import numpy as np
+from control import PlanningFailedError, load_robot
+from planner.plan import plan
+from planner.request import parse_request
+from planner.trajectory import PlatformState
+from service.node.config import ServiceConfig
+from service.node.planning import prepare
+
+robot = load_robot()
+home = PlatformState.at_rest(robot.home)
+req = parse_request({"kind": "ptp", "target": {"position": [0.0, 0.05, -0.1282]}})
+motions, checks = prepare(robot, ServiceConfig(clock="sim"), fork=True)
+local = plan(robot, req, home)
+forked = motions.plan(req, home)
+out = {"numba": "numba" in sys.modules, "same": bool(np.array_equal(forked.q, local.q)),
+       "check": checks.summary(req, home) == local.summary()}
+for child in multiprocessing.active_children():  # both workers die
+    os.kill(child.pid, signal.SIGKILL)
+    child.join()
+try:
+    again = motions.plan(req, home)
+except PlanningFailedError:  # it died under this plan: restarted, the next one is planned
+    again = motions.plan(req, home)
+out["respawned_same"] = bool(np.array_equal(again.q, local.q))
+motions.close()
+checks.close()
+print(json.dumps(out))
+"""
+
+
+def test_forked_workers_plan_like_the_service_and_a_dead_one_comes_back() -> None:
+    """``prrs serve``'s start: on the simulated clock the service and its forked workers plan
+    with the numpy kernels (numba never imported), to the bit alike; a worker killed is
+    started again (spawned: a process with zenoh's threads must not fork) and plans alike.
+    In a fresh interpreter: this one may have threads, and a fork needs none."""
+    root = Path(__file__).resolve().parents[3]
+    done = subprocess.run(
+        [sys.executable, "-c", _FORKED], cwd=root, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out == {"numba": False, "same": True, "check": True, "respawned_same": True}
