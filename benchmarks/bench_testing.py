@@ -33,7 +33,7 @@ from service.testing import sim_robot
 ONE_MOVE = {"steps": [{"request": {"kind": "ptp", "target": {"position": [0.0, 0.05, -0.1282]}}}]}
 
 # Twenty tests of the kinds a user writes; every one asserts its outcome.
-SUITE = '''
+SUITE = """
 import pytest
 
 HOME = [0.0, 0.0, -0.1282]
@@ -86,10 +86,10 @@ def test_a_check_plans_nothing(prrs_robot):
 def test_the_world_starts_at_home(prrs_robot):
     p, _ = prrs_robot.true_pose()
     assert abs(p - HOME).max() < 1e-9 and prrs_robot.t == prrs_robot.t0
-'''
+"""
 
 # Records when the session's stack was up and when the last test ended.
-TIMER = '''
+TIMER = """
 import json, os, time
 import pytest
 
@@ -107,7 +107,7 @@ def pytest_runtest_logfinish(nodeid, location):
 def pytest_sessionfinish(session, exitstatus):
     with open(os.environ["BENCH_TESTING_OUT"], "w") as f:
         json.dump({**MARKS, "exit": int(exitstatus)}, f)
-'''
+"""
 
 
 def wall(cmd: list[str], **kw: object) -> float:
