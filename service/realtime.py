@@ -63,6 +63,15 @@ def set_nice(value: int) -> None:
         pass
 
 
+def lowest_priority_thread() -> None:
+    """The calling thread at nice 19, below everything else of its process (on Linux
+    nice is a thread's own): work that may wait for idle cores."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):
+        pass
+
+
 def realtime_thread() -> None:
     """Make the calling thread a better real-time citizen.
 

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import multiprocessing
 import pickle
 import signal
@@ -58,7 +59,15 @@ from planner.ptp import plan_stop
 from planner.request import MotionRequest, parse_request
 from planner.trajectory import PlatformState, Trajectory
 from service.node.config import ServiceConfig
-from service.realtime import children_ignore_sigint, die_with_parent, freeze_heap, set_nice
+from service.realtime import (
+    children_ignore_sigint,
+    die_with_parent,
+    freeze_heap,
+    lowest_priority_thread,
+    set_nice,
+)
+
+log = logging.getLogger("prrs.service")
 
 _worker: tuple[Robot, float, str] | None = None  # (robot, dt, model) of this worker
 
@@ -79,8 +88,31 @@ def warm_up(robot: Robot, *, dt: float, model: str, paths: bool) -> None:
     move = plan(robot, parse_request({"kind": "ptp", "target": near}), home, dt=dt, model=model)
     plan_stop(robot, move.state(len(move.t) // 2))
     if paths:
-        path = [{"position": list(robot.home.position)}, near]
-        plan(robot, parse_request({"kind": "path", "waypoints": path}), home, dt=dt, model=model)
+        warm_up_paths(robot, dt=dt, model=model)
+
+
+def warm_up_paths(robot: Robot, *, dt: float, model: str) -> None:
+    """Plan a path once: toppra, OSQP and scipy load with the first (about 1.5 s)."""
+    home = PlatformState.at_rest(robot.home)
+    near = {"position": list(np.add(robot.home.position, [0.0, 1e-3, 0.0]))}
+    path = [{"position": list(robot.home.position)}, near]
+    plan(robot, parse_request({"kind": "path", "waypoints": path}), home, dt=dt, model=model)
+
+
+def _warm_up_paths_meanwhile(robot: Robot, dt: float, model: str) -> None:
+    """Warm the paths up on a thread at the lowest priority while the worker waits for
+    work: a run's first path does not pay for the imports, and the start-up of the stack,
+    which needs the cores meanwhile, does not either. A path asked for before it is done
+    waits for the imports (the import lock), as it would have without this."""
+
+    def warm() -> None:
+        lowest_priority_thread()
+        try:
+            warm_up_paths(robot, dt=dt, model=model)
+        except Exception:  # nothing is lost: the first path then pays, or raises itself
+            log.exception("warming up the path planner failed")
+
+    threading.Thread(target=warm, name="prrs-warm-paths", daemon=True).start()
 
 
 def _initialize(robot: Robot, dt: float, model: str, nice: int, compiled: bool, warm: bool) -> None:
@@ -95,6 +127,8 @@ def _initialize(robot: Robot, dt: float, model: str, nice: int, compiled: bool, 
     if warm:  # spawned: a fresh interpreter (a forked worker is as warm as the service)
         warm_up(robot, dt=dt, model=model, paths=compiled)
     freeze_heap()
+    if not compiled:  # the simulated clock's workers start without the path planner
+        _warm_up_paths_meanwhile(robot, dt, model)
 
 
 def _plan(request: MotionRequest, start: PlatformState) -> Trajectory:
