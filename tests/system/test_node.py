@@ -25,10 +25,10 @@ SL = ROBOT.limits.slider
 DT = 1e-3
 
 
-@pytest.fixture(scope="module")
-def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimRobot]:
-    with sim_robot(tmp_path_factory.mktemp("stack")) as s:
-        yield s
+@pytest.fixture
+def stack(prrs_robot: SimRobot) -> SimRobot:
+    """The session's robot (the pytest plugin), in a new world for each test."""
+    return prrs_robot
 
 
 @pytest.fixture
