@@ -14,27 +14,31 @@ Import name ``control`` is this project's own package; it is unrelated to PyPI's
 ``control`` (python-control) and must never be installed beside it.
 """
 
-from control.errors import (
-    ForwardKinematicsError,
-    InvalidRequestError,
-    LimitViolationError,
-    PlanningFailedError,
-    PrrsError,
-    RobotDescriptionError,
-    SingularError,
-    UnreachableError,
-)
-from control.kinematics import (
-    ChainStatus,
-    FKResult,
-    IKResult,
-    forward_kinematics,
-    inverse_kinematics,
-    inverse_kinematics_rpy,
-    jacobian_condition,
-)
-from control.pose import Pose, matrix_from_rpy, rpy_from_matrix
-from control.robot import Robot, load_robot
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from control.errors import (
+        ForwardKinematicsError,
+        InvalidRequestError,
+        LimitViolationError,
+        PlanningFailedError,
+        PrrsError,
+        RobotDescriptionError,
+        SingularError,
+        UnreachableError,
+    )
+    from control.kinematics import (
+        ChainStatus,
+        FKResult,
+        IKResult,
+        forward_kinematics,
+        inverse_kinematics,
+        inverse_kinematics_rpy,
+        jacobian_condition,
+    )
+    from control.pose import Pose, matrix_from_rpy, rpy_from_matrix
+    from control.robot import Robot, load_robot
 
 __all__ = [
     "ChainStatus",
@@ -58,3 +62,36 @@ __all__ = [
     "matrix_from_rpy",
     "rpy_from_matrix",
 ]
+
+
+# The names are imported when first used (PEP 562): ``from control.errors import PrrsError``
+# (the command line, the stack's launcher) then costs no numpy and no pydantic, which the
+# robot model needs and a process that only starts others does not.
+_SUBMODULE = {
+    **dict.fromkeys(
+        ("ForwardKinematicsError", "InvalidRequestError", "LimitViolationError",
+         "PlanningFailedError", "PrrsError", "RobotDescriptionError", "SingularError",
+         "UnreachableError"),
+        "control.errors",
+    ),
+    **dict.fromkeys(
+        ("ChainStatus", "FKResult", "IKResult", "forward_kinematics", "inverse_kinematics",
+         "inverse_kinematics_rpy", "jacobian_condition"),
+        "control.kinematics",
+    ),
+    **dict.fromkeys(("Pose", "matrix_from_rpy", "rpy_from_matrix"), "control.pose"),
+    **dict.fromkeys(("Robot", "load_robot"), "control.robot"),
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> object:
+    module = _SUBMODULE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # once: the next lookup finds it without this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
