@@ -20,28 +20,58 @@ def _quit(signum: int, frame: object) -> None:
     sys.exit(128 + signum)
 
 
-# A Ctrl-C or SIGTERM while the imports below run (about a second) ends the process quietly;
-# main() then turns both into KeyboardInterrupt, which unwinds and is caught there.
+# A Ctrl-C or SIGTERM while the imports of the command run ends the process quietly; main()
+# then turns both into KeyboardInterrupt, which unwinds and is caught there.
 signal.signal(signal.SIGINT, _quit)
 signal.signal(signal.SIGTERM, _quit)
 
 import argparse  # noqa: E402
+import importlib  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from typing import Any  # noqa: E402
 
-from control import PrrsError  # noqa: E402
+from control.errors import PrrsError  # noqa: E402
 from service.cli.arguments import print_json  # noqa: E402
-from service.cli.offline import add_offline_commands  # noqa: E402
-from service.cli.processes import add_process_commands  # noqa: E402
-from service.cli.requests import add_request_commands  # noqa: E402
+
+#: Every command, in the order ``prrs --help`` lists them: its module in :mod:`service.cli`
+#: (whose ``ARGUMENTS`` add its arguments and its function) and its line of help. Only the
+#: module of the command that runs is imported: a process of a stack pays for no other's
+#: imports, and ``prrs run`` starts its children before it imports numpy or zenoh.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "robot": ("offline", "show the loaded robot description"),
+    "ik": ("offline", "complete inverse kinematics of one pose"),
+    "fk": ("offline", "forward kinematics of six slider positions"),
+    "workspace": ("offline", "workspace slice picture and travel along a direction"),
+    "plan": ("offline", "plan a motion request offline (no robot moves)"),
+    "paper-cases": ("offline", "the paper's two cases: forces of both models"),
+    "inspect": ("offline", "summary of a recording of `prrs serve --rerun-save`"),
+    "serve": ("processes", "run the motion service"),
+    "sim": ("processes", "run the MuJoCo plant as simulated drives"),
+    "run": ("processes", "run a script headless on the simulated clock"),
+    "router": ("processes", "a zenoh router (TLS, authentication, access control: deploy/)"),
+    "demo": ("processes", "the main demo: service, simulated robot, client, rerun"),
+    "move": ("requests", "point-to-point move, waits with a progress bar"),
+    "check": ("requests", "plan and validate a motion; nothing moves"),
+    "path": ("requests", "a smooth path through waypoints from a JSON file"),
+    "trajectory": ("requests", "a timed trajectory from a CSV file, waits like move"),
+    "config": ("requests", "the service's settings; set or clear the soft limits"),
+    "travel": ("requests", "how far the platform can go along a direction"),
+    "stop": ("requests", "jerk-limited stop from whatever state"),
+    "reset": ("requests", "clear a fault after a stop"),
+    "status": ("requests", "the service's state and fault"),
+    "watch": ("requests", "live state and events"),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``prrs`` parser: every command listed, with the arguments of ``command`` only
+    (None: of every command)."""
     ap = argparse.ArgumentParser(prog="prrs", description="6-PRRS parallel robot motion control")
     sub = ap.add_subparsers(dest="command", required=True)
-    add_offline_commands(sub)
-    add_process_commands(sub)
-    add_request_commands(sub)
+    for name, (module, helptext) in COMMANDS.items():
+        p = sub.add_parser(name, help=helptext)
+        if command is None or command == name:
+            importlib.import_module(f"service.cli.{module}").ARGUMENTS[name](p)
     return ap
 
 
@@ -50,7 +80,10 @@ def _interrupt(signum: int, frame: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # The command is the first word that is no flag (``prrs`` itself has only --help).
+    command = next((a for a in argv if not a.startswith("-")), "")
+    args = build_parser(command).parse_args(argv)
     # SIGTERM unwinds like a Ctrl-C (the finally blocks close sessions, recorders and
     # children) until a command that waits for a signal installs its own handlers; neither
     # prints a traceback.

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+import math
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from service.client import Client
-from service.network import add_network_args, config_from_args
+if TYPE_CHECKING:
+    from service.client import Client
 
 
 def add_units(p: argparse.ArgumentParser) -> None:
@@ -26,10 +25,13 @@ def add_robot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", metavar="FILE", help="robot description (TOML); default: hit6")
 
 
-def add_networked(sub: Any, name: str, helptext: str, func: Any) -> argparse.ArgumentParser:
+def add_networked(p: argparse.ArgumentParser, func: Any) -> argparse.ArgumentParser:
     """A subcommand that talks to the service: network flags (:mod:`service.network`) and
     ``--json``."""
-    p: argparse.ArgumentParser = sub.add_parser(name, help=helptext)
+    # Here, not at the top: service.network imports zenoh, which only the networked
+    # commands need (not ``prrs run``'s launcher before it starts its children).
+    from service.network import add_network_args
+
     add_network_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=func)
@@ -39,7 +41,7 @@ def add_networked(sub: Any, name: str, helptext: str, func: Any) -> argparse.Arg
 def units(args: argparse.Namespace) -> tuple[float, float]:
     """(metres per typed length unit, radians per typed angle unit) of --mm / --deg."""
     return (1e-3 if getattr(args, "mm", False) else 1.0), (
-        np.pi / 180 if getattr(args, "deg", False) else 1.0
+        math.pi / 180 if getattr(args, "deg", False) else 1.0
     )
 
 
@@ -52,6 +54,9 @@ def print_result(args: argparse.Namespace, obj: dict[str, Any], human: str) -> N
 
 
 def client(args: argparse.Namespace) -> Client:
+    from service.client import Client
+    from service.network import config_from_args
+
     return Client(robot_id=args.robot_id, config=config_from_args(args, "client"))
 
 

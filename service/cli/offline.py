@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -184,14 +184,13 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return inspect(args)
 
 
-def add_offline_commands(sub: Any) -> None:
-    """Register the offline subcommands on the ``prrs`` parser."""
-    p = sub.add_parser("robot", help="show the loaded robot description")
+def _robot_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_robot)
 
-    p = sub.add_parser("ik", help="complete inverse kinematics of one pose")
+
+def _ik_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     add_units(p)
     p.add_argument("--position", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
@@ -199,14 +198,16 @@ def add_offline_commands(sub: Any) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ik)
 
-    p = sub.add_parser("fk", help="forward kinematics of six slider positions")
+
+def _fk_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     add_units(p)
     p.add_argument("--sliders", nargs=6, type=float, required=True, metavar="S")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_fk)
 
-    p = sub.add_parser("workspace", help="workspace slice picture and travel along a direction")
+
+def _workspace_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     add_units(p)
     p.add_argument("--png", metavar="FILE", help="write X-Y and Y-Z slices through home")
@@ -218,20 +219,35 @@ def add_offline_commands(sub: Any) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_workspace)
 
-    p = sub.add_parser("plan", help="plan a motion request offline (no robot moves)")
+
+def _plan_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     p.add_argument("request", metavar="REQUEST.json", help="a motion request body")
     p.add_argument("--csv", metavar="OUT.csv", help="write the 1 ms samples")
     p.add_argument("--json", action="store_true", help="print the summary or error as JSON")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("paper-cases", help="the paper's two cases: forces of both models")
+
+def _paper_cases_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     p.add_argument("--out", default="paper_cases", metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_paper_cases)
 
-    p = sub.add_parser("inspect", help="summary of a recording of `prrs serve --rerun-save`")
+
+def _inspect_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE.rrd")
     p.add_argument("--csv", metavar="ENTITY", help="write one series (t, values...) to stdout")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_inspect)
+
+
+#: The offline commands' arguments by command (their help: :data:`service.cli.COMMANDS`).
+ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], object]] = {
+    "robot": _robot_args,
+    "ik": _ik_args,
+    "fk": _fk_args,
+    "workspace": _workspace_args,
+    "plan": _plan_args,
+    "paper-cases": _paper_cases_args,
+    "inspect": _inspect_args,
+}

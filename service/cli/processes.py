@@ -16,10 +16,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import zenoh
-
-from control import inverse_kinematics, load_robot, matrix_from_rpy
 from service.cli.arguments import (
     add_clock,
     add_networked,
@@ -27,17 +23,21 @@ from service.cli.arguments import (
     add_robot,
     plant_argv,
 )
-from service.cli.offline import ik_table
-from service.network import config_from_args, open_session
 from service.realtime import freeze_heap, set_nice
 
+# numpy, zenoh and the robot model are imported by the commands that use them: ``prrs run``
+# starts its children before it imports any of them (they boot while it does).
 if TYPE_CHECKING:
+    import zenoh
+
     from control.plant import PlantConfig
     from control.robot import Robot
     from service.drives.lockstep import LockstepDrives
     from service.drives.wall_clock import SimulatedDrives
 
     Drives = SimulatedDrives | LockstepDrives
+    #: Drives on an open zenoh session.
+    OnSession = Callable[[zenoh.Session], Drives]
 
 log = logging.getLogger("prrs.router")  # the router's (the service and the drives log their own)
 
@@ -51,6 +51,8 @@ def _wait_for_signal() -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    from control import load_robot
+    from service.network import config_from_args, open_session
     from service.node import MotionService, ServiceConfig
     from service.node.outcomes import GoalTolerance
     from service.node.planning import prepare
@@ -105,6 +107,8 @@ def _disturbance(wrench: list[float] | None, after: float, origin: float) -> Any
     (the drives' clock at their start)."""
     if not wrench:
         return None
+    import numpy as np
+
     w, zero, t_on = np.asarray(wrench, dtype=float), np.zeros(6), origin + after
     return lambda t: w if t >= t_on else zero
 
@@ -124,10 +128,6 @@ def plant_config_from_args(args: argparse.Namespace, origin: float) -> PlantConf
         disturbance=_disturbance(args.disturbance, args.disturbance_after, origin),
         seed=args.seed,
     )
-
-
-#: Drives on an open zenoh session.
-OnSession = Callable[[zenoh.Session], "Drives"]
 
 
 def _real_time_drives(args: argparse.Namespace, robot: Robot) -> OnSession:
@@ -161,6 +161,9 @@ DRIVES: dict[str, Callable[[argparse.Namespace, Robot], OnSession]] = {
 def cmd_sim(args: argparse.Namespace) -> int:
     import os
 
+    from control import load_robot
+    from service.network import config_from_args, open_session
+
     # The drives never render: MuJoCo need not load its OpenGL window library (0.1 s).
     os.environ.setdefault("MUJOCO_GL", "disable")
     set_nice(-15)
@@ -183,6 +186,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def router_config(args: argparse.Namespace) -> zenoh.Config:
     """The config from ``--zenoh-config`` / ``--listen`` / ``--connect``, always in router
     mode: a file written for clients must not silently turn this process into one."""
+    from service.network import config_from_args
+
     conf = config_from_args(args, "service")
     conf.insert_json5("mode", json.dumps("router"))
     return conf
@@ -190,6 +195,10 @@ def router_config(args: argparse.Namespace) -> zenoh.Config:
 
 def cmd_router(args: argparse.Namespace) -> int:
     """Run a zenoh router until SIGINT or SIGTERM."""
+    import zenoh
+
+    from service.network import open_session
+
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     # zenoh's own log, filtered by RUST_LOG (default: warnings). The clients see only a
     # timeout, so this log is where a refusal is explained: refused certificates at WARN,
@@ -209,6 +218,14 @@ def cmd_router(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_robot(robot_file: str | None) -> Robot:
+    # ``from control import load_robot`` at the top of cmd_run would import the robot model
+    # (numpy, pydantic: 0.3 s) before the children start.
+    from control import load_robot
+
+    return load_robot(robot_file)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``prrs run SCRIPT.json``: the script headless on the simulated clock."""
     import tempfile
@@ -217,13 +234,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     from service.stack.script import load_script
 
     steps = load_script(args.script)  # a bad script: exit 2 before anything starts
-    robot = load_robot(args.robot)
+    # A robot file is checked before anything starts too (a bad one: exit 2); the built-in
+    # robot, which needs no checking, is loaded once the stack runs: its imports (numpy,
+    # pydantic) would only delay the children's start.
+    robot = _load_robot(args.robot) if args.robot else None
     tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
     serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
     try:
         with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args),
                     serve_args=serve) as run:  # fmt: skip
-            report = run_script(run, steps, robot)
+            report = run_script(run, steps, robot or _load_robot(None))
     except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback
         print("prrs run: interrupted; every process it started is stopped", file=sys.stderr)
         return 130
@@ -236,6 +256,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from control import inverse_kinematics, load_robot, matrix_from_rpy
+    from service.cli.offline import ik_table
     from service.stack.demo import format_table, run_demo
 
     robot = load_robot(args.robot)
@@ -267,9 +291,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-def add_process_commands(sub: Any) -> None:
-    """Register the process subcommands on the ``prrs`` parser."""
-    p = add_networked(sub, "serve", "run the motion service", cmd_serve)
+def _serve_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_serve)
     add_robot(p)
     add_clock(p, default="wall")
     p.add_argument("--goal-tolerance", type=float, default=50e-6, metavar="M",
@@ -287,7 +310,10 @@ def add_process_commands(sub: Any) -> None:
                    help="stream diagnostics to a viewer: rerun+http://HOST:9876/proxy")  # fmt: skip
     p.add_argument("--rerun-spawn", action="store_true",
                    help="start a rerun viewer and stream to it (needs a display)")  # fmt: skip
-    p = add_networked(sub, "sim", "run the MuJoCo plant as simulated drives", cmd_sim)
+
+
+def _sim_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_sim)
     add_robot(p)
     add_clock(p, default="wall")
     p.add_argument("--until", type=float, metavar="T",
@@ -297,7 +323,9 @@ def add_process_commands(sub: Any) -> None:
                    help="sim clock: at most X simulated seconds per wall second (1: real "
                    "time); 0: as fast as possible")  # fmt: skip
     add_plant_args(p)
-    p = sub.add_parser("run", help="run a script headless on the simulated clock")
+
+
+def _run_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     p.add_argument(
         "script", metavar="SCRIPT.json", help='{"steps": [STEP, ...]} (see docs/clocks.md)'
@@ -306,13 +334,22 @@ def add_process_commands(sub: Any) -> None:
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run's diagnostics")
     p.set_defaults(func=cmd_run, clock="sim")
     add_plant_args(p)
-    add_networked(
-        sub, "router", "a zenoh router (TLS, authentication, access control: deploy/)", cmd_router
-    )
-    p = sub.add_parser("demo", help="the main demo: service, simulated robot, client, rerun")
+
+
+def _demo_args(p: argparse.ArgumentParser) -> None:
     add_robot(p)
     p.add_argument("--out", default="demo_out", metavar="DIR", help="recording and logs")
     p.add_argument("--clock", choices=("sim", "wall"), default="sim",
                    help="sim (default): the drives own time, exact on any machine; wall: real "
                    "time")  # fmt: skip
     p.set_defaults(func=cmd_demo)
+
+
+#: The process commands' arguments by command (their help: :data:`service.cli.COMMANDS`).
+ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], object]] = {
+    "serve": _serve_args,
+    "sim": _sim_args,
+    "run": _run_args,
+    "router": lambda p: add_networked(p, cmd_router),
+    "demo": _demo_args,
+}

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -281,37 +282,34 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_request_commands(sub: Any) -> None:
-    """Register the request subcommands on the ``prrs`` parser."""
-    for name, func, helptext in (
-        ("move", cmd_move, "point-to-point move, waits with a progress bar"),
-        ("check", cmd_check, "plan and validate a motion; nothing moves"),
-    ):
-        p = add_networked(sub, name, helptext, func)
-        add_units(p)
-        if name == "check":
-            p.add_argument("file", nargs="?", help="a motion request (JSON) instead of --position")
-        p.add_argument("--position", nargs=3, type=float, metavar=("X", "Y", "Z"),
-                       required=name == "move")  # fmt: skip
-        p.add_argument(
-            "--rpy", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("R", "P", "Y")
-        )
-        p.add_argument("--speed", type=float, default=1.0, help="scale on the limits, [0.01, 1]")
-        p.add_argument("--tag")
-        p.add_argument("--no-wait", action="store_true", help="return once accepted")
-        p.add_argument("--relative", action="store_true",
-                       help="--position/--rpy are a displacement of the tool frame in work axes "
-                       "from the commanded pose")  # fmt: skip
-        add_frames(p)
-    p = add_networked(sub, "path", "a smooth path through waypoints from a JSON file", cmd_path)
+def _move_or_check_args(p: argparse.ArgumentParser, check: bool) -> None:
+    add_networked(p, cmd_check if check else cmd_move)
+    add_units(p)
+    if check:
+        p.add_argument("file", nargs="?", help="a motion request (JSON) instead of --position")
+    p.add_argument("--position", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                   required=not check)  # fmt: skip
+    p.add_argument("--rpy", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("R", "P", "Y"))
+    p.add_argument("--speed", type=float, default=1.0, help="scale on the limits, [0.01, 1]")
+    p.add_argument("--tag")
+    p.add_argument("--no-wait", action="store_true", help="return once accepted")
+    p.add_argument("--relative", action="store_true",
+                   help="--position/--rpy are a displacement of the tool frame in work axes "
+                   "from the commanded pose")  # fmt: skip
+    add_frames(p)
+
+
+def _path_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_path)
     add_units(p)
     p.add_argument("file", metavar="FILE.json", help='{"waypoints": [POSE, ...]} or a request')
     p.add_argument("--speed", type=float)
     p.add_argument("--no-wait", action="store_true")
     add_frames(p)
-    p = add_networked(
-        sub, "trajectory", "a timed trajectory from a CSV file, waits like move", cmd_trajectory
-    )
+
+
+def _trajectory_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_trajectory)
     add_units(p)
     p.add_argument("file", metavar="FILE.csv",
                    help="rows t,x,y,z,roll,pitch,yaw (t in s from 0 on the 1 ms grid; the first "
@@ -320,25 +318,44 @@ def add_request_commands(sub: Any) -> None:
     p.add_argument("--check", action="store_true", help="plan and validate only")
     p.add_argument("--no-wait", action="store_true", help="return once accepted")
     add_frames(p)
-    p = add_networked(
-        sub, "config", "the service's settings; set or clear the soft limits", cmd_config
-    )
+
+
+def _config_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_config)
     add_units(p)
     p.add_argument("--soft-min", nargs=6, type=float, metavar="V",
                    help="lower corner of the box on the platform pose [x y z roll pitch yaw], "
                    "base frame")  # fmt: skip
     p.add_argument("--soft-max", nargs=6, type=float, metavar="V", help="upper corner")
     p.add_argument("--clear-soft-limits", action="store_true")
-    p = add_networked(sub, "travel", "how far the platform can go along a direction", cmd_travel)
+
+
+def _travel_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_travel)
     add_units(p)
     p.add_argument("--direction", nargs=6, type=float, required=True, metavar="D",
                    help="[dx dy dz wx wy wz], base frame (normalised by the service)")  # fmt: skip
     p.add_argument("--position", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="from this pose (default: the commanded pose)")  # fmt: skip
     p.add_argument("--rpy", nargs=3, type=float, default=[0.0, 0.0, 0.0], metavar=("R", "P", "Y"))
-    add_networked(sub, "stop", "jerk-limited stop from whatever state", cmd_stop)
-    add_networked(sub, "reset", "clear a fault after a stop", cmd_reset)
-    add_networked(sub, "status", "the service's state and fault", cmd_status)
-    p = add_networked(sub, "watch", "live state and events", cmd_watch)
+
+
+def _watch_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_watch)
     p.add_argument("--duration", type=float, help="seconds to watch (default: until Ctrl-C)")
     p.add_argument("--every", type=float, default=0.2, help="seconds between state lines")
+
+
+#: The request commands' arguments by command (their help: :data:`service.cli.COMMANDS`).
+ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], object]] = {
+    "move": lambda p: _move_or_check_args(p, check=False),
+    "check": lambda p: _move_or_check_args(p, check=True),
+    "path": _path_args,
+    "trajectory": _trajectory_args,
+    "config": _config_args,
+    "travel": _travel_args,
+    "stop": lambda p: add_networked(p, cmd_stop),
+    "reset": lambda p: add_networked(p, cmd_reset),
+    "status": lambda p: add_networked(p, cmd_status),
+    "watch": _watch_args,
+}
