@@ -23,16 +23,16 @@ import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-import zenoh
+from typing import TYPE_CHECKING, Any
 
 from control.errors import PrrsError
-from service.client import Client
-from service.network import make_config
-from service.protocol import decode, keys
 from service.realtime import die_with_parent
+
+# numpy, zenoh and the client are imported once the children are started (they take a
+# second to boot, in which this process imports them): see LocalStack._start_all.
+if TYPE_CHECKING:
+    import numpy as np
+    import zenoh
 
 
 class StackFailedError(PrrsError):
@@ -92,7 +92,6 @@ class LocalStack:
         self.sim_endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.router = router
         self.robot_id = robot_id or f"t{uuid.uuid4().hex[:8]}"
-        self.keys = keys(self.robot_id)
         self.clock, self.record = clock, record
         self.serve_args, self.sim_args = serve_args, sim_args
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
@@ -121,6 +120,17 @@ class LocalStack:
             _wait_listening(self.endpoint)
         self.start("serve")
         self.start("sim")
+        # Imported now, while the children boot (a second each), not before they start;
+        # control.robot too, unused here: the stack's users load a robot next (prrs run
+        # for its report), and its model's imports (pydantic, 0.3 s) are free now.
+        import zenoh
+
+        import control.robot  # noqa: F401
+        from service.client import Client
+        from service.network import make_config
+        from service.protocol import keys
+
+        self.keys: dict[str, str] = keys(self.robot_id)
         listening = [self.endpoint] if router else [self.endpoint, self.sim_endpoint]
         for ep in listening:  # a peer does not retry a refused connect soon enough:
             _wait_listening(ep)  # open the recorder once all listen
@@ -140,6 +150,8 @@ class LocalStack:
         self.wait_ready()
 
     def _recorder(self, store: list[dict[str, Any]]) -> Callable[[zenoh.Sample], None]:
+        from service.protocol import decode
+
         def on(sample: zenoh.Sample) -> None:
             msg = decode(sample.payload.to_bytes())
             msg["_received"] = time.monotonic()  # for lateness and jitter measurements
@@ -252,6 +264,8 @@ class LocalStack:
     def stream(self) -> dict[str, np.ndarray]:
         """The setpoints the drives play: each batch supersedes earlier samples from its
         first timestamp on. Also checks that seq strictly increases."""
+        import numpy as np
+
         msgs = self.seen("cmd")
         seqs = [m["seq"] for m in msgs]
         if not all(b > a for a, b in itertools.pairwise(seqs)):
@@ -270,6 +284,8 @@ class LocalStack:
         return {"t": np.asarray(t), "q": a[:, 0], "qd": a[:, 1], "qdd": a[:, 2], "tau_ff": a[:, 3]}
 
     def true_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        import numpy as np
+
         fb = self.latest("feedback")
         assert fb is not None, "no feedback from the simulated drives yet"
         return np.asarray(fb["true_position"]), np.asarray(fb["true_rotation"]).reshape(3, 3)

@@ -20,16 +20,20 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from control.errors import PrrsError
-from control.pose import Pose
-from control.robot import Robot
-from service.client import Client, ServiceTimeoutError
 from service.stack.launch import LocalStack
 from service.stack.script import Step
+
+# numpy, the robot model and the client are imported where they are used: ``prrs run``
+# starts the stack before it imports them (LocalStack imports them while its children boot).
+if TYPE_CHECKING:
+    import numpy as np
+
+    from control.pose import Pose
+    from control.robot import Robot
+    from service.client import Client
 
 #: Simulated time between looks for the end of a motion [s].
 END_POLL = 0.010
@@ -252,6 +256,8 @@ class SimRun:
 
     def true_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The simulated platform's true pose now (position, rotation)."""
+        import numpy as np
+
         d = self.drives()
         return np.asarray(d["true_position"]), np.asarray(d["true_rotation"]).reshape(3, 3)
 
@@ -333,6 +339,8 @@ def _outcome(row: MotionRow, end: dict[str, Any], events: list[dict[str, Any]]) 
 
 def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
     """Play ``steps`` on ``run`` (see :mod:`service.stack.script`) and report every step."""
+    from service.client import ServiceTimeoutError
+
     began = time.monotonic()
     rows: list[MotionRow] = []
     open_rows: dict[str, MotionRow] = {}  # motion id → its row, until it ends
@@ -415,6 +423,7 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
 
 def format_report(report: RunReport, names: Sequence[str] | None = None) -> str:
     """The report as a table for people (µm, degrees), one row per step."""
+    import numpy as np
 
     def um(v: float | None) -> str:
         return "–" if v is None else f"{v * 1e6:.1f} µm"
@@ -450,6 +459,7 @@ def target_pose(body: dict[str, Any]) -> Pose | None:
     """Where a motion body ends, the platform pose in base coordinates (ptp target, last
     waypoint or last pose of a trajectory, through its tool and work frames), if it says
     so: not for a relative move (that depends on where the robot is)."""
+    from control.pose import Pose
     from planner.frames import Frames, platform_pose
 
     try:
