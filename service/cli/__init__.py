@@ -80,10 +80,27 @@ def _interrupt(signum: int, frame: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    program = argv is None  # this process's own command line, not a caller's list
     argv = sys.argv[1:] if argv is None else list(argv)
     # The command is the first word that is no flag (``prrs`` itself has only --help).
     command = next((a for a in argv if not a.startswith("-")), "")
     args = build_parser(command).parse_args(argv)
+    code = _run(args)
+    if program and args.command == "run":
+        # Its children are stopped and its session closed (SimRun's exit), its report is
+        # printed: what is left is the interpreter's teardown of zenoh, numpy and the
+        # rest (0.1 s), which nothing needs. A caller's main([...]) returns as ever.
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except OSError:  # a closed pipe: Python reports it on the way out, as it always did
+            return code
+        os._exit(code)
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command's exit status; an error it raises becomes a message and a status."""
     # SIGTERM unwinds like a Ctrl-C (the finally blocks close sessions, recorders and
     # children) until a command that waits for a signal installs its own handlers; neither
     # prints a traceback.
