@@ -142,3 +142,69 @@ def test_a_reader_that_stops_early_ends_the_command_quietly() -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141, err
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def _modules_after(code: str) -> set[str]:
+    """The modules a fresh interpreter has imported once it ran ``code``."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", code + "\nimport sys; print(' '.join(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    return set(out.split())
+
+
+def test_prrs_run_parses_and_reads_its_script_before_it_imports_numpy_or_zenoh() -> None:
+    """What ``prrs run`` does before it starts its children (its parser, the stack's
+    modules, the script check) imports neither numpy, zenoh, pydantic nor another command's
+    module: the children boot while the launcher imports those."""
+    loaded = _modules_after(
+        "from service.cli import build_parser\n"
+        "build_parser('run').parse_args(['run', 'one.json'])\n"
+        "import service.stack.runner, service.stack.script\n"
+        "from service.stack.script import parse_script\n"
+        "parse_script({'steps': [{'stop': {}}]})"
+    )
+    heavy = {"numpy", "zenoh", "pydantic", "service.cli.offline", "service.cli.requests"}
+    assert not heavy & loaded, heavy & loaded
+
+
+@pytest.mark.parametrize("command", ["serve", "sim"])
+def test_a_stack_process_imports_no_other_command(command: str) -> None:
+    """``prrs serve`` and ``prrs sim`` (a stack's children) build only their own parser."""
+    loaded = _modules_after(
+        f"from service.cli import build_parser\nbuild_parser({command!r}).parse_args([{command!r}])"
+    )
+    assert not {"service.cli.offline", "service.cli.requests", "rerun", "pyarrow"} & loaded
+
+
+def test_control_imports_what_is_used_when_it_is_used() -> None:
+    """``from control.errors import PrrsError`` needs no numpy; every name ``control``
+    exports is there when asked for."""
+    assert "numpy" not in _modules_after("from control.errors import PrrsError")
+    import control
+
+    for name in control.__all__:
+        assert getattr(control, name) is not None
+    with pytest.raises(AttributeError):
+        control.no_such_name  # noqa: B018
+
+
+@pytest.mark.parametrize("command", ["run", "serve", "sim", "ik", "status", "move", "inspect"])
+def test_a_command_parses_alone_as_among_all(
+    command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A command's parser built alone (what ``prrs COMMAND`` does) is the one in the parser
+    of every command: the same help."""
+    from service.cli import build_parser
+
+    helps = []
+    for parser in (build_parser(), build_parser(command)):
+        with pytest.raises(SystemExit):
+            parser.parse_args([command, "--help"])
+        helps.append(capsys.readouterr().out)
+    assert helps[0] == helps[1] and "usage: prrs " + command in helps[0]
