@@ -21,9 +21,17 @@ On a fixed suite of 6-D waypoint paths (the paper's two cases as 2-waypoint path
 (d) the check planner under the load it must bear (50 clients, each a ptp check every
     0.5 s), in process and without zenoh (the service's own 50-client run is
     ``benchmarks.bench_load``): reply p99 and ``busy`` refusals (see ``service.planning``).
+(e) paths the planner was not tuned on: per seed, 20 random smooth 10-waypoint paths
+    (:func:`random_paths`: two sinusoids per coordinate filling x ±20 mm, y ±140 mm,
+    z ±25 mm and ±3° about home, every pose of the dense check reachable with a condition
+    number ≤ 25). Per path its duration against toppra's time-optimal one under the same
+    slider and platform limits without jerk, and its planning time against toppra alone;
+    per seed the median and the worst (targets: planning ≤ 5× median and ≤ 10× worst,
+    every duration ≤ 1.2× toppra's).
 Every sample of every plan keeps every limit (asserted).
 
-Run: ``python -m benchmarks.bench_planner [--repeat N] [--no-checks]``.
+Run: ``python -m benchmarks.bench_planner [--repeat N] [--no-checks] [--seed N ...]
+[--paths N] [--random-only]``.
 """
 
 from __future__ import annotations
@@ -40,11 +48,18 @@ import toppra
 import toppra.algorithm
 import toppra.constraint
 
-from control import PlanningFailedError, load_robot
+from control import PlanningFailedError, inverse_kinematics, load_robot
+from control.errors import SingularError, UnreachableError
 from control.pose import Pose
 from control.robot import Robot
 from control.screws import log_so3
-from planner.path import TermTable, build_path, plan_path_detailed, sample_trajectory
+from planner.path import (
+    TermTable,
+    build_path,
+    dense_positions,
+    plan_path_detailed,
+    sample_trajectory,
+)
 from planner.ptp import plan_ptp
 from planner.request import parse_request
 from planner.retime import QPStats, jerk_limited, planning_factors
@@ -90,6 +105,52 @@ def suite(robot: Robot) -> dict[str, list[Pose]]:
         "Y sweep, Z/roll/yaw zigzag (10 wp)": zigzag,
     }
     return {name: _poses(robot, w) for name, w in paths.items()}
+
+
+#: Bounds of the random paths' offsets from home: x, y, z [m], roll, pitch, yaw [rad].
+RANDOM_BOUNDS = np.array([0.02, 0.14, 0.025, 3 * DEG, 3 * DEG, 3 * DEG])
+RANDOM_WAYPOINTS = 10
+RANDOM_MAX_CONDITION = 25.0
+
+
+def random_path_offsets(rng: np.random.Generator) -> np.ndarray:
+    """One random smooth path's waypoints (10, 6) as offsets from home [m, rad].
+
+    Each coordinate is c(θ) = a₁ sin(θ + φ₁) + a₂ sin(2θ + φ₂) sampled at the 10 phases
+    θ_k = 2πk/10 of one period, amplitudes a uniform in [0, 1]² and phases φ uniform, then
+    scaled so that its largest sample is the coordinate's bound (RANDOM_BOUNDS): every path
+    spans the whole box in every coordinate, as the wave of the fixed suite does in Y.
+    """
+    th = 2 * np.pi * np.arange(RANDOM_WAYPOINTS) / RANDOM_WAYPOINTS
+    amp = rng.uniform(0.0, 1.0, (2, 6))
+    phase = rng.uniform(0.0, 2 * np.pi, (2, 6))
+    c = amp[0] * np.sin(th[:, None] + phase[0]) + amp[1] * np.sin(2 * th[:, None] + phase[1])
+    out: np.ndarray = RANDOM_BOUNDS * c / np.abs(c).max(axis=0)
+    return out
+
+
+def path_is_conditioned(robot: Robot, wps: list[Pose]) -> bool:
+    """Whether every pose of the path's dense reachability grid (``dense_positions``: ≥ 20
+    a segment, ≤ 1 mm and 0.1° apart) is reachable with a Jacobian condition number ≤ 25."""
+    try:
+        path = build_path(robot, wps)
+    except (UnreachableError, SingularError):
+        return False
+    plat = path.platform(dense_positions(path))
+    ik = inverse_kinematics(robot, plat.position, plat.rotation)
+    return bool(ik.reachable.all() and ik.condition.max() <= RANDOM_MAX_CONDITION)
+
+
+def random_paths(robot: Robot, seed: int, count: int = 20) -> list[list[Pose]]:
+    """``count`` random smooth 10-waypoint paths (:func:`random_path_offsets`) from the
+    generator seeded with ``seed``, each kept only if :func:`path_is_conditioned`."""
+    rng = np.random.default_rng(seed)
+    out: list[list[Pose]] = []
+    while len(out) < count:
+        wps = _poses(robot, (random_path_offsets(rng) / [1, 1, 1, DEG, DEG, DEG]).tolist())
+        if path_is_conditioned(robot, wps):
+            out.append(wps)
+    return out
 
 
 #: Durations [s] the planner gave before it was made faster: where 1.2× toppra was already
@@ -301,16 +362,62 @@ def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> lis
     return misses
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=9)
-    ap.add_argument("--no-checks", action="store_true", help="skip (d), checks under load")
-    args = ap.parse_args()
-    robot = load_robot()
-    toppra.setup_logging("WARNING")
-    paths = suite(robot)
+def random_suite(robot: Robot, seed: int, count: int, repeat: int) -> list[str]:
+    """(e) The planner on ``count`` random smooth paths of ``seed`` (:func:`random_paths`):
+    each path's duration against toppra's time-optimal one under the same slider and
+    platform limits without jerk, and its planning time against toppra alone (medians of
+    ``repeat``, alternately); per seed the median and the worst of both ratios (targets:
+    planning median ≤ 5×, worst ≤ 10× toppra alone; every duration ≤ 1.2× toppra)."""
+    print(f"\n(e) random smooth 10-waypoint paths, seed {seed}: {count} paths, planning time")
+    print(f"    median of {repeat} vs toppra alone")
+    head = (
+        f"{'seed':>4} {'#':>3} {'length':>6} {'ours':>6} {'toppra':>6} {'ratio':>6} "
+        f"{'plan ms':>8} {'alone ms':>8} {'x':>5} {'ADMM':>5} {'QPs':>4}  binding"
+    )
+    print(head)
+    print("-" * len(head))
+    xs: list[float] = []
+    ratios: list[float] = []
+    for i, wps in enumerate(random_paths(robot, seed, count)):
+        plan = plan_path_detailed(robot, wps)
+        traj = plan.trajectory
+        assert traj.limits.ok, (seed, i, traj.limits.violations())
+        t_top = float(traj.info["toppra_duration"])  # type: ignore[arg-type]
+        ms, base = paired(
+            lambda w=wps: plan_path_detailed(robot, w),  # type: ignore[misc]
+            toppra_alone(robot, wps),
+            repeat,
+        )
+        xs.append(ms / base)
+        ratios.append(traj.duration / t_top)
+        print(
+            f"{seed:>4} {i:>3} {plan.path.length:6.3f} {traj.duration:6.3f} {t_top:6.3f} "
+            f"{ratios[-1]:6.3f} {ms * 1e3:8.1f} {base * 1e3:8.1f} {xs[-1]:5.1f} "
+            f"{traj.info['qp_iterations']:>5} {traj.info['qp_solves']:>4}  {traj.binding_limit}"
+        )
+    med, worst = statistics.median(xs), max(xs)
+    print(
+        f"seed {seed}: planning {med:.1f}x median, {worst:.1f}x worst (targets <= 5x, <= 10x); "
+        f"duration {statistics.median(ratios):.3f}x toppra median, {max(ratios):.3f}x worst "
+        f"(target <= 1.2x)"
+    )
+    misses = []
+    if med > 5.0:
+        misses.append(f"(e) seed {seed}: planning median {med:.1f}x toppra alone")
+    if worst > 10.0:
+        misses.append(f"(e) seed {seed}: planning worst {worst:.1f}x toppra alone")
+    misses += [
+        f"(e) seed {seed} path {i}: {r:.3f}x toppra's duration"
+        for i, r in enumerate(ratios)
+        if r > 1.2
+    ]
+    return misses
 
-    print("(a), (b): durations [s]; planning time median of", args.repeat, "vs toppra alone")
+
+def fixed_suite(robot: Robot, repeat: int) -> list[str]:
+    """(a), (b), (c) on the fixed suite; the targets it misses."""
+    paths = suite(robot)
+    print("(a), (b): durations [s]; planning time median of", repeat, "vs toppra alone")
     head = (
         f"{'path':<36} {'ours':>6} {'toppra':>6} {'ratio':>6} {'line':>6} {'before':>6} "
         f"{'stop&go':>7} {'saving':>7} {'plan ms':>8} {'alone ms':>8} {'x':>5}  binding"
@@ -330,7 +437,7 @@ def main() -> None:
         ms, base = paired(
             lambda w=wps: plan_path_detailed(robot, w),  # type: ignore[misc]
             toppra_alone(robot, wps),
-            args.repeat,
+            repeat,
         )
         print(
             f"{name[:36]:<36} {traj.duration:6.3f} {t_top:6.3f} {ratio:6.3f} {line} "
@@ -345,14 +452,14 @@ def main() -> None:
     print("jerk-limited optimum of a 2-waypoint line (one ruckig move) / toppra; saving = 1 -")
     print("ours / stop&go (target >= 25%); x = plan ms / toppra alone on the same waypoints")
 
-    print(f"\n(c) planning time, medians of {args.repeat}, ratios to in-process baselines")
+    print(f"\n(c) planning time, medians of {repeat}, ratios to in-process baselines")
     for name, target in ((WAVE, 5.0), (ZIGZAG, 10.0)):
         wps = paths[name]
         alone = toppra_alone(robot, wps)
         t_plan, t_alone, cpu = paired_cpu(
             lambda w=wps: plan_path_detailed(robot, w),  # type: ignore[misc]
             alone,
-            args.repeat,
+            repeat,
         )
         n = len(plan_path_detailed(robot, wps).trajectory.t)
         print(f"{name}, force limits, {n} samples")
@@ -361,7 +468,7 @@ def main() -> None:
             f"    {'plan_path':<52} {t_plan * 1e3:8.1f} ms {t_plan / t_alone:5.1f}x "
             f"(target <= {target:g}x; CPU time {cpu:.1f}x)"
         )
-        for stage, sec in stages(robot, wps, args.repeat).items():
+        for stage, sec in stages(robot, wps, repeat).items():
             print(f"    {'  ' + stage:<52} {sec * 1e3:8.1f} ms {sec / t_alone:5.1f}x")
         if t_plan / t_alone > target:
             misses.append(f"(c) {name}: {t_plan / t_alone:.1f}x toppra alone")
@@ -378,7 +485,7 @@ def main() -> None:
     t_ptp, t_np, cpu = paired_cpu(
         lambda: plan_ptp(robot, start, b, speed=hi),
         lambda: plain_sliders_and_jacobian(robot, x),
-        max(args.repeat, 31),
+        max(repeat, 31),
     )
     print(f"2 s point-to-point (speed {hi:.3f}), {len(ptp.t)} samples")
     print(f"    {'plain numpy sliders + Jacobian (baseline)':<52} {t_np * 1e3:8.1f} ms   1.0x")
@@ -388,8 +495,28 @@ def main() -> None:
     )
     if t_ptp / t_np > 3.0:
         misses.append(f"(c) 2 s point-to-point: {t_ptp / t_np:.1f}x plain numpy")
-    if not args.no_checks:
-        misses += checks_under_load(robot)
+    return misses
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=9)
+    ap.add_argument("--no-checks", action="store_true", help="skip (d), checks under load")
+    ap.add_argument(
+        "--seed", type=int, nargs="+", default=[0, 1, 2], help="seeds of the random paths (e)"
+    )
+    ap.add_argument("--paths", type=int, default=20, help="random paths per seed")
+    ap.add_argument("--random-only", action="store_true", help="only (e), the random paths")
+    args = ap.parse_args()
+    robot = load_robot()
+    toppra.setup_logging("WARNING")
+    misses: list[str] = []
+    if not args.random_only:
+        misses += fixed_suite(robot, args.repeat)
+        if not args.no_checks:
+            misses += checks_under_load(robot)
+    for seed in args.seed:
+        misses += random_suite(robot, seed, args.paths, args.repeat)
     print("\ntargets missed:" if misses else "\nall targets met")
     for m in misses:
         print("  " + m)
