@@ -47,8 +47,8 @@ Index = NDArray[np.intp]
 
 _KEEP = 0.3  # a slider channel below this share of its bound everywhere is left out of the QP
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
-_STEP = 0.02  # [s] target QP time step
-_NODES = (40, 100)  # fewest and most QP intervals
+_PER_RAMP = 3  # QP intervals per ramp time (the platform's acceleration over its jerk)
+_NODES = (24, 400)  # fewest and most QP intervals
 _EPS_QP = 3e-4  # OSQP's tolerance (the rows are in units of their bound)
 _MAX_ADMM = 1000  # per warm solve; four times that for a cold one
 _RHO = 0.1  # OSQP's first step size (adaptive after); fewer ADMM iterations here than 1.0
@@ -578,7 +578,9 @@ def jerk_limited(
     """
     length = float(knots[-1])
     T0 = top.duration + ramp if start is None else start.duration
-    K = int(np.clip(np.ceil(T0 / _STEP), _NODES[0], _NODES[1]))
+    # The profile's features last a ramp time or longer (an acceleration can change no
+    # faster): a few QP intervals per ramp resolve them, however long the motion.
+    K = int(np.clip(np.ceil(_PER_RAMP * T0 / ramp), _NODES[0], _NODES[1]))
     tau = np.arange(K + 1) / K
     s, v, a = top.fir(tau * T0, ramp) if start is None else start.nodes_at(tau * T0)
     nodes = (s, v * T0, a * T0**2)  # per unit of τ
