@@ -718,11 +718,13 @@ def rotations(phi: Array, R0: Array) -> Array:
 def _table_kernel(
     s: Array, knots: Array, n: NDArray[np.int64], offset: NDArray[np.int64], Y: Array,
     herm: NDArray[np.int64], deriv: NDArray[np.int64], lin: NDArray[np.int64], out: Array,
+    slope: Array,
 ) -> None:  # fmt: skip
     """Columns of the table ``Y`` at path positions s, as :meth:`planner.path.TermTable.at`:
     segment i of the knots holds n[i] uniform intervals from row offset[i]; columns
     ``herm`` by cubic Hermite interpolation with the derivative columns ``deriv`` (per
-    metre of s), columns ``lin`` linearly."""
+    metre of s), columns ``lin`` linearly, with their slopes d/ds in ``slope`` (one column
+    per ``lin`` column)."""
     W = len(knots)
     for k in range(len(s)):
         x = min(max(s[k], 0.0), knots[W - 1])
@@ -743,6 +745,7 @@ def _table_kernel(
         for c in range(len(lin)):
             a = lin[c]
             out[k, a] = Y[i0, a] + t * (Y[i1, a] - Y[i0, a])
+            slope[k, c] = (Y[i1, a] - Y[i0, a]) / step
 
 
 if _njit is not None:
@@ -752,16 +755,18 @@ if _njit is not None:
 def table_at(
     s: Array, knots: Array, n: Array, offset: Array, Y: Array, herm: Array, deriv: Array,
     lin: Array,
-) -> Array:  # fmt: skip
-    """(M, columns of Y) interpolated at s (see :func:`_table_kernel`), compiled."""
+) -> tuple[Array, Array]:  # fmt: skip
+    """(M, columns of Y) interpolated at s and (M, len(lin)) the slopes of the linearly
+    interpolated columns (see :func:`_table_kernel`), compiled."""
     out = np.empty((len(s), Y.shape[1]))
+    slope = np.empty((len(s), len(lin)))
     ints = (np.ascontiguousarray(x, dtype=np.int64) for x in (n, offset, herm, deriv, lin))
     n_, off_, herm_, deriv_, lin_ = ints
     _table_compiled(
         np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(knots, dtype=float), n_,
-        off_, Y, herm_, deriv_, lin_, out,
+        off_, Y, herm_, deriv_, lin_, out, slope,
     )  # fmt: skip
-    return out
+    return out, slope
 
 
 def _crossings_kernel(s: Array, v: Array, a: Array, h: float, targets: Array, out: Array) -> None:
@@ -803,11 +808,12 @@ def crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> Ar
 
 
 def _projected_kernel(
-    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array, out: Array
+    y1: Array, y2: Array, y3: Array, y4: Array, c1: Array, c2: Array, c3: Array, out: Array
 ) -> None:
     """For every point m: the unit vector e of w = c1 y1 + c2 y2 + c3 y3 (where w vanishes,
-    of y1, else y2, as :func:`planner.retime._unit`) and its dot products with y1, y2, y3
-    into out[m] (the norm constraint |w| ≤ B linearized as e · w ≤ B)."""
+    of y1, else y2, as :func:`planner.retime._unit`) and its dot products with y1, y2, y3,
+    y4 into out[m] (the norm constraint |w| ≤ B linearized as e · w ≤ B; y4 is the next
+    path derivative of y3, for the linearization in s)."""
     for m in range(y1.shape[0]):
         w0 = c1[m] * y1[m, 0] + c2[m] * y2[m, 0] + c3[m] * y3[m, 0]
         w1 = c1[m] * y1[m, 1] + c2[m] * y2[m, 1] + c3[m] * y3[m, 1]
@@ -824,6 +830,7 @@ def _projected_kernel(
         out[m, 0] = w0 * y1[m, 0] + w1 * y1[m, 1] + w2 * y1[m, 2]
         out[m, 1] = w0 * y2[m, 0] + w1 * y2[m, 1] + w2 * y2[m, 2]
         out[m, 2] = w0 * y3[m, 0] + w1 * y3[m, 1] + w2 * y3[m, 2]
+        out[m, 3] = w0 * y4[m, 0] + w1 * y4[m, 1] + w2 * y4[m, 2]
 
 
 if _njit is not None:
@@ -831,12 +838,12 @@ if _njit is not None:
 
 
 def projected(
-    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array
-) -> tuple[Array, Array, Array]:
-    """(M, 1) each: e · y1, e · y2, e · y3 with e the unit vector of c1 y1 + c2 y2 + c3 y3
-    (see :func:`_projected_kernel`); y (M, 3), c (M,)."""
-    out = np.empty((len(y1), 3))
-    ys = [np.ascontiguousarray(y, dtype=float) for y in (y1, y2, y3)]
+    y1: Array, y2: Array, y3: Array, y4: Array, c1: Array, c2: Array, c3: Array
+) -> tuple[Array, Array, Array, Array]:
+    """(M, 1) each: e · y1, e · y2, e · y3, e · y4 with e the unit vector of c1 y1 + c2 y2 +
+    c3 y3 (see :func:`_projected_kernel`); y (M, 3), c (M,)."""
+    out = np.empty((len(y1), 4))
+    ys = [np.ascontiguousarray(y, dtype=float) for y in (y1, y2, y3, y4)]
     cs = [np.ascontiguousarray(c, dtype=float).reshape(-1) for c in (c1, c2, c3)]
     _projected_compiled(*ys, *cs, out)
-    return out[:, 0:1], out[:, 1:2], out[:, 2:3]
+    return out[:, 0:1], out[:, 1:2], out[:, 2:3], out[:, 3:4]

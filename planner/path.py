@@ -315,7 +315,9 @@ _PACKING = (np.r_[0:12, 36:42], np.r_[6:18, 39:45], np.r_[12:36, 42:45])
 
 class TermTable:
     """Slider and angular path derivatives and force coefficients on a grid along the path,
-    interpolated in between (the translational ones come exactly from the spline at any s).
+    interpolated in between (the translational ones come exactly from the spline at any s),
+    with the slopes of the linearly interpolated ones (``q4``, ``dfu``, ``dfx``, ``df0``,
+    ``w4`` of :class:`PathDerivatives`).
 
     The grid is uniform on each segment (~``points`` in all, at least 6 per segment, both
     ends, the right end taken just inside so that q''' keeps its one-sided value where the
@@ -353,10 +355,11 @@ class TermTable:
         s = np.clip(np.asarray(s, dtype=float), 0.0, path.length)
         p1, p2, p3 = (path.spline(s, nu)[:, :3] for nu in (1, 2, 3))
         if fused.available():
-            y = fused.table_at(s, path.knots, self.n, self.offset, self._packed, *_PACKING)
+            y, g = fused.table_at(s, path.knots, self.n, self.offset, self._packed, *_PACKING)
             return PathDerivatives(
                 y[:, 0:6], y[:, 6:12], y[:, 12:18], y[:, 18:24], y[:, 24:30], y[:, 30:36],
                 p1, p2, p3, y[:, 36:39], y[:, 39:42], y[:, 42:45],
+                g[:, 0:6], g[:, 6:12], g[:, 12:18], g[:, 18:24], g[:, 24:27],
             )  # fmt: skip
         seg, frac = path.segment_at(s)
         pos = frac * self.n[seg]
@@ -370,6 +373,10 @@ class TermTable:
 
         def lerp(y: Array) -> Array:
             out: Array = y[i0] + t * (y[i1] - y[i0])
+            return out
+
+        def slope(y: Array) -> Array:
+            out: Array = (y[i1] - y[i0]) / step
             return out
 
         def hermite(y: Array, dy: Array) -> Array:
@@ -395,6 +402,11 @@ class TermTable:
             w1=hermite(w1, w2),
             w2=hermite(w2, w3),
             w3=lerp(w3),
+            q4=slope(T.q3),
+            dfu=slope(T.force_u),
+            dfx=slope(T.force_x),
+            df0=slope(T.force_0),
+            w4=slope(w3),
         )
 
 

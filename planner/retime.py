@@ -10,10 +10,12 @@
    constant on each interval, and the duration T: the integration is exactly linear and
    independent of T, and ṡ = σ/T, s̈ = α/T², s⃛ = α'/T³. Every limited quantity y obeys
    ÿ = y' s̈ + y'' ṡ² and y⃛ = y' s⃛ + 3 y'' ṡ s̈ + y''' ṡ³ (see :mod:`planner.path`). Each
-   constraint, written in physical units, is linearized at the reference in (σ, α, T),
-   its path coefficients taken at the reference's s and a norm |w| ≤ B as
-   ŵ_ref · w ∈ [−B, B]; all of it is exact at the reference, so a fixed point meets the
-   true constraints at its points. Speeds are exactly linear: σ ≤ cap·T. The objective
+   constraint, written in physical units, is linearized at the reference in (s, σ, α, T),
+   its path coefficients and their path derivatives taken at the reference's s (the
+   profile's points move along the path from one QP to the next, and the coefficients
+   with them) and a norm |w| ≤ B as ŵ_ref · w ∈ [−B, B]; all of it is exact at the
+   reference, so a fixed point meets the true constraints at its points. Speeds are
+   exactly linear: σ ≤ cap·T. The objective
    minimizes T plus a proximal term on the shape; a trust region accepts or rejects the
    steps (:func:`_sqp`). Every iterate also gives a feasible profile at once: its own
    shape, slowed by the time scaling that makes its true constraints hold at the points
@@ -149,14 +151,16 @@ def _unit(v: Array, *fallbacks: Array) -> Array:
 
 
 def _projections(
-    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array
-) -> tuple[Array, Array, Array]:
-    """e · y1, e · y2, e · y3 (M, 1) with e the unit vector of w = c1 y1 + c2 y2 + c3 y3
-    (y (M, 3), c (M,)): a norm bound |w| ≤ B linearized at the reference as e · w ≤ B."""
+    y1: Array, y2: Array, y3: Array, y4: Array, c1: Array, c2: Array, c3: Array
+) -> tuple[Array, Array, Array, Array]:
+    """e · y1, e · y2, e · y3, e · y4 (M, 1) with e the unit vector of w = c1 y1 + c2 y2 +
+    c3 y3 (y (M, 3), c (M,)): a norm bound |w| ≤ B linearized at the reference as
+    e · w ≤ B; y4 is the path derivative of y3 (so e · y2, e · y3, e · y4 are those of the
+    projections, e held)."""
     if fused.available():  # the same, compiled
-        return fused.projected(y1, y2, y3, c1, c2, c3)
+        return fused.projected(y1, y2, y3, y4, c1, c2, c3)
     e = _unit(c1[:, None] * y1 + c2[:, None] * y2 + c3[:, None] * y3, y1, y2)
-    return _dot(e, y1), _dot(e, y2), _dot(e, y3)
+    return _dot(e, y1), _dot(e, y2), _dot(e, y3), _dot(e, y4)
 
 
 def _dot(e: Array, y: Array) -> Array:
@@ -202,6 +206,8 @@ class _Linearized:
     acc: tuple[Array, Array, Array]  # (P, 14) each, already divided by the bound
     jerk_pts: _Points
     jerk: tuple[Array, Array, Array]  # (Q, 8)
+    dacc: tuple[Array, Array, Array]  # d/ds of acc; zero at the knots, whose s is fixed
+    djerk: tuple[Array, Array, Array]  # d/ds of jerk, likewise
 
     def ratios(self, T: float) -> tuple[float, Array, Array]:
         """Speed, acceleration-channel and jerk-channel ratios of the reference itself, its
@@ -267,23 +273,33 @@ def _linearize(
     cap = speed_cap(dc, caps)
 
     v, a = acc_pts.v, acc_pts.a
-    zero, none = np.zeros_like(da.p1), np.zeros_like(v)
-    ep1, ep2, _ = _projections(da.p1, da.p2, zero, a, v**2, none)
-    ew1, ew2, _ = _projections(da.w1, da.w2, zero, a, v**2, none)
+    none = np.zeros_like(v)
+    ep1, ep2, ep3, _ = _projections(da.p1, da.p2, da.p3, da.p3, a, v**2, none)
+    ew1, ew2, ew3, _ = _projections(da.w1, da.w2, da.w3, da.w3, a, v**2, none)
     ab = np.array(
         [b["slider_acceleration"] * f["slider_acceleration"]] * 6
         + [b["slider_force"] * f["slider_force"]] * 6
         + [b["platform_acceleration"] * f["platform_acceleration"],
            b["platform_angular_acceleration"] * f["platform_angular_acceleration"]]
     )  # fmt: skip
+    zero2 = np.zeros((len(v), 2))
     acc = (
         np.concatenate([da.q1, da.fu, ep1, ew1], axis=1) / ab,
         np.concatenate([da.q2, da.fx, ep2, ew2], axis=1) / ab,
-        np.concatenate([np.zeros_like(da.q1), da.f0, np.zeros((len(v), 2))], axis=1) / ab,
+        np.concatenate([np.zeros_like(da.q1), da.f0, zero2], axis=1) / ab,
+    )
+    # Their path derivatives: q1' = q2, q2' = q3, p1' = p2, …, and the table's slopes.
+    assert da.dfu is not None and da.dfx is not None and da.df0 is not None
+    assert dj.q4 is not None and dj.w4 is not None
+    moves = (np.arange(len(v)) < 2 * K + 1)[:, None]  # not the knots
+    dacc = (
+        moves * np.concatenate([da.q2, da.dfu, ep2, ew2], axis=1) / ab,
+        moves * np.concatenate([da.q3, da.dfx, ep3, ew3], axis=1) / ab,
+        moves * np.concatenate([np.zeros_like(da.q1), da.df0, zero2], axis=1) / ab,
     )
     v, a, j = jerk_pts.v, jerk_pts.a, jerk_pts.j
-    gp1, gp2, gp3 = _projections(dj.p1, dj.p2, dj.p3, j, 3 * v * a, v**3)
-    gw1, gw2, gw3 = _projections(dj.w1, dj.w2, dj.w3, j, 3 * v * a, v**3)
+    gp1, gp2, gp3, _ = _projections(dj.p1, dj.p2, dj.p3, dj.p3, j, 3 * v * a, v**3)
+    gw1, gw2, gw3, gw4 = _projections(dj.w1, dj.w2, dj.w3, dj.w4, j, 3 * v * a, v**3)
     jb = np.array(
         [b["slider_jerk"] * f["slider_jerk"]] * 6
         + [b["platform_jerk"] * f["platform_jerk"],
@@ -294,10 +310,20 @@ def _linearize(
         np.concatenate([dj.q2, gp2, gw2], axis=1) / jb,
         np.concatenate([dj.q3, gp3, gw3], axis=1) / jb,
     )
-    return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk)
+    moves = (np.arange(len(v)) < nj)[:, None]
+    djerk = (
+        moves * np.concatenate([dj.q2, gp2, gw2], axis=1) / jb,
+        moves * np.concatenate([dj.q3, gp3, gw3], axis=1) / jb,
+        # The position's fourth path derivative vanishes on the cubic spline.
+        moves * np.concatenate([dj.q4, np.zeros_like(gp3), gw4], axis=1) / jb,
+    )
+    return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk, dacc, djerk)
 
 
-_FIELDS = ("q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3")
+_FIELDS = (
+    "q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3",
+    "q4", "dfu", "dfx", "df0", "w4",
+)  # fmt: skip
 
 
 def _crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> Array:
@@ -373,20 +399,26 @@ class TimeQP:
         self.iterations = self.setups = self.solves = 0
 
     def _point_rows(
-        self, p: _Points, c_v: Array, c_a: Array, c_j: Array, c_t: Array
+        self, p: _Points, c_s: Array, c_v: Array, c_a: Array, c_j: Array, c_t: Array
     ) -> tuple[Index, Array]:
-        """Columns and values of rows c_v σ(p) + c_a α(p) + c_j α'(p) + c_t T, c per row
-        (``len(c) = n × len(p.k)``: n channels at every point)."""
+        """Columns and values of rows c_s s(p) + c_v σ(p) + c_a α(p) + c_j α'(p) + c_t T, c
+        per row (``len(c) = n × len(p.k)``: n channels at every point); s(p) = s_k + τ σ_k
+        + (τ²/2 − τ³/6Δ) α_k + (τ³/6Δ) α_k+1."""
         K1, d = self.K + 1, 1.0 / self.K
-        al, be, w = p.tau - p.tau**2 / (2 * d), p.tau**2 / (2 * d), p.tau / d
+        tau = p.tau
+        al, be, w = tau - tau**2 / (2 * d), tau**2 / (2 * d), tau / d
+        ga, gb = tau**2 / 2 - tau**3 / (6 * d), tau**3 / (6 * d)
         n = len(c_v) // len(p.k)
-        al, be, w = (np.tile(x, n) for x in (al, be, w))
+        tau, al, be, w, ga, gb = (np.tile(x, n) for x in (tau, al, be, w, ga, gb))
         kk = np.tile(p.k, n)
-        cols: Index = np.stack([K1 + kk, 2 * K1 + kk, 2 * K1 + kk + 1, np.full_like(kk, 3 * K1)], 1)
+        cols: Index = np.stack(
+            [kk, K1 + kk, 2 * K1 + kk, 2 * K1 + kk + 1, np.full_like(kk, 3 * K1)], 1
+        )
         vals = np.stack([
-            c_v * self.V,
-            (c_v * al + c_a * (1 - w) - c_j / d) * self.Acc,
-            (c_v * be + c_a * w + c_j / d) * self.Acc,
+            c_s * self.S,
+            (c_v + c_s * tau) * self.V,
+            (c_v * al + c_a * (1 - w) - c_j / d + c_s * ga) * self.Acc,
+            (c_v * be + c_a * w + c_j / d + c_s * gb) * self.Acc,
             c_t * self.Tsc,
         ], 1)  # fmt: skip
         return cols.ravel(), vals.ravel()
@@ -448,31 +480,36 @@ class TimeQP:
         zero = np.zeros(len(cp.k))
         bounded = lin.cap < 100.0 * V / T_r
         cap = np.where(bounded, lin.cap, 0.0)
-        c, v = self._point_rows(cp, np.ones(len(cp.k)), zero, zero, -cap)
-        block(c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), 4)
+        c, v = self._point_rows(cp, zero, np.ones(len(cp.k)), zero, zero, -cap)
+        block(c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), 5)
         mid = _Points.of(k, np.full(K, d / 2), ref, d)
-        c, v = self._point_rows(mid, one, 0 * one, 0 * one, 0 * one)
-        block(c, v, np.zeros(K), np.full(K, np.inf), 4)
-        # Accelerations g = (y1 α + y2 σ²)/T² + y0 ∈ [−lim, lim], linearized at the reference.
+        c, v = self._point_rows(mid, 0 * one, one, 0 * one, 0 * one, 0 * one)
+        block(c, v, np.zeros(K), np.full(K, np.inf), 5)
+        # Accelerations g = (y1 α + y2 σ²)/T² + y0 ∈ [−lim, lim], linearized at the reference
+        # in (s, σ, α, T).
         pa = lin.acc_pts
         y1, y2, y0 = (x[:, ma].T.ravel() for x in lin.acc)
-        sv, sa = np.tile(pa.v, len(ma)), np.tile(pa.a, len(ma))
+        e1, e2, e0 = (x[:, ma].T.ravel() for x in lin.dacc)
+        sv, sa, ss = (np.tile(x, len(ma)) for x in (pa.v, pa.a, pa.s))
         g_dyn = (y1 * sa + y2 * sv**2) / T_r**2
         c_a, c_v, c_t = y1 / T_r**2, 2 * y2 * sv / T_r**2, -2 * g_dyn / T_r
-        c, v = self._point_rows(pa, c_v, c_a, 0 * c_a, c_t)
-        base = c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
+        c_s = (e1 * sa + e2 * sv**2) / T_r**2 + e0
+        c, v = self._point_rows(pa, c_s, c_v, c_a, 0 * c_a, c_t)
+        base = c_s * ss + c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
         lim = np.maximum(1.0, np.abs(y0))  # gravity alone may sit at the bound
-        block(c, v, base - lim, base + lim, 4)
+        block(c, v, base - lim, base + lim, 5)
         # Jerks g = (y1 α' + 3 y2 σ α + y3 σ³)/T³ ∈ [−1, 1], linearized likewise.
         pj = lin.jerk_pts
         z1, z2, z3 = (x[:, mj].T.ravel() for x in lin.jerk)
-        sv, sa, sj = (np.tile(x, len(mj)) for x in (pj.v, pj.a, pj.j))
+        e1, e2, e3 = (x[:, mj].T.ravel() for x in lin.djerk)
+        sv, sa, sj, ss = (np.tile(x, len(mj)) for x in (pj.v, pj.a, pj.j, pj.s))
         g = (z1 * sj + 3 * z2 * sv * sa + z3 * sv**3) / T_r**3
         c_j, c_a = z1 / T_r**3, 3 * z2 * sv / T_r**3
         c_v, c_t = (3 * z2 * sa + 3 * z3 * sv**2) / T_r**3, -3 * g / T_r
-        c, v = self._point_rows(pj, c_v, c_a, c_j, c_t)
-        base = c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
-        block(c, v, base - 1.0, base + 1.0, 4)
+        c_s = (e1 * sj + 3 * e2 * sv * sa + e3 * sv**3) / T_r**3
+        c, v = self._point_rows(pj, c_s, c_v, c_a, c_j, c_t)
+        base = c_s * ss + c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
+        block(c, v, base - 1.0, base + 1.0, 5)
 
         starts = np.concatenate([[0], np.cumsum([r for r, _ in per])])
         rows = np.concatenate(
@@ -481,8 +518,16 @@ class TimeQP:
         cols_a, vals_a = np.concatenate(cols), np.concatenate(vals)
         l_all, u_all = np.concatenate(lo), np.concatenate(hi)
         free = ~self.fixed[cols_a]
-        const = np.bincount(
-            rows[~free], vals_a[~free] * self.x_fixed[cols_a[~free]], minlength=len(l_all)
+        # The positions are solved for as steps from the reference's, s_k − s_ref,k: the
+        # rows' parts in s are large constants that would otherwise loosen OSQP's relative
+        # tolerance on every row; σ, α and T stay absolute (warm starts carry over).
+        z_full = np.concatenate([s_r / S, v_r / V, a_r / Acc, [T_r / Tsc]])
+        z_s = np.where(np.arange(self.n) < K1, z_full, 0.0)
+        const = np.bincount(rows, vals_a * z_s[cols_a], minlength=len(l_all))
+        const += np.bincount(
+            rows[~free],
+            vals_a[~free] * (self.x_fixed - z_s)[cols_a[~free]],
+            minlength=len(l_all),
         )
         key = b"".join(x.tobytes() for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k))
         new = key != self._key or self._solver is None
@@ -497,7 +542,7 @@ class TimeQP:
         l_ = (l_all - const)[self._kept]
         u_ = (u_all - const)[self._kept]
         Ax = vals_a[free][self._perm]
-        z_ref = np.concatenate([s_r / S, v_r / V, a_r / Acc, [T_r / Tsc]])[~self.fixed]
+        z_ref = (z_full - z_s)[~self.fixed]
         w = self._weights
         q = -w * z_ref
         q[-1] += 1.0  # minimize T
@@ -515,13 +560,14 @@ class TimeQP:
             self.setups += 1
         else:
             solver.update(q=q, l=l_, u=u_, Ax=Ax)
+            solver.warm_start(x=z_ref)  # the positions' steps start from 0 (duals kept)
         # A cold start (a new sparsity) gets more ADMM iterations than a warm one.
         solver.update_settings(max_iter=_MAX_ADMM * (4 if new else 1))
         res = solver.solve(raise_error=False)
         self.iterations += int(res.info.iter)
         self.solves += 1
         x = self.x_fixed.copy()
-        x[~self.fixed] = np.asarray(res.x, dtype=float)
+        x[~self.fixed] = np.asarray(res.x, dtype=float) + z_s[~self.fixed]
         nodes = (x[:K1] * S, x[K1 : 2 * K1] * V, x[2 * K1 : 3 * K1] * Acc)
         return str(res.info.status), nodes, float(x[-1] * Tsc)
 

@@ -38,7 +38,10 @@ class PathDerivatives:
 
     q1, q2, q3: slider q', q'', q''' (M, 6); fu, fx, f0: force coefficients (M, 6),
     τ = fu s̈ + fx ṡ² + f0; p1..p3, w1..w3: the platform's [p', p'', p'''] and
-    [ω', ω'', ω'''] (M, 3).
+    [ω', ω'', ω'''] (M, 3). Where given, q4, dfu, dfx, df0, w4 are the next path
+    derivatives of q3, of the force coefficients and of w3 (those of q1, q2, p1, p2, w1, w2
+    are the next fields, and p'''' = 0 on a cubic spline): the jerk-limited stage
+    linearizes its constraints in s with them.
     """
 
     q1: Array
@@ -53,6 +56,11 @@ class PathDerivatives:
     w1: Array
     w2: Array
     w3: Array
+    q4: Array | None = None
+    dfu: Array | None = None
+    dfx: Array | None = None
+    df0: Array | None = None
+    w4: Array | None = None
 
 
 TermsAt = Callable[[Array], PathDerivatives]

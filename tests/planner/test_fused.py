@@ -144,7 +144,8 @@ def test_compiled_helpers_match_numpy() -> None:
 
 
 def test_term_table_interpolation_matches_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
-    """TermTable.at compiled equals its numpy interpolation, ends and knots included."""
+    """TermTable.at compiled equals its numpy interpolation, ends and knots included, and
+    so do the slopes of its linearly interpolated columns."""
     from planner import path as path_mod
     from planner.path import TermTable, build_path
 
@@ -158,7 +159,8 @@ def test_term_table_interpolation_matches_numpy(monkeypatch: pytest.MonkeyPatch)
     fast = table.at(s)
     monkeypatch.setattr(path_mod.fused, "available", lambda: False)
     slow = table.at(s)
-    for name in ("q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3"):
+    for name in ("q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3",
+                 "q4", "dfu", "dfx", "df0", "w4"):  # fmt: skip
         _close(getattr(fast, name), getattr(slow, name), 1e-12)
 
 
@@ -207,15 +209,15 @@ def test_norm_projections_match_numpy() -> None:
     from planner import retime
 
     rng = np.random.default_rng(13)
-    y1, y2, y3 = (rng.normal(0.0, 1.0, (300, 3)) for _ in range(3))
+    y1, y2, y3, y4 = (rng.normal(0.0, 1.0, (300, 3)) for _ in range(4))
     c1, c2, c3 = (rng.normal(0.0, 1.0, 300) for _ in range(3))
     c1[:20] = c2[:20] = c3[:20] = 0.0  # w = 0: the first fallback, y1
     y1[10:20] = 0.0  # and y1 = 0 too: the second, y2
-    fast = retime._projections(y1, y2, y3, c1, c2, c3)
+    fast = retime._projections(y1, y2, y3, y4, c1, c2, c3)
     avail = fused.available
     try:
         fused.available = lambda: False  # type: ignore[assignment]
-        slow = retime._projections(y1, y2, y3, c1, c2, c3)
+        slow = retime._projections(y1, y2, y3, y4, c1, c2, c3)
     finally:
         fused.available = avail  # type: ignore[assignment]
     for a, b in zip(fast, slow, strict=True):

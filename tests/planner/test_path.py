@@ -191,7 +191,8 @@ def test_affine_force_model_matches_the_dynamics() -> None:
 def test_path_derivatives_match_finite_differences() -> None:
     """q', q'', q''' and the platform's d1..d3 are the path derivatives of the IK and of each
     other (central differences), and the interpolation table reproduces them: 1e-6 for q'
-    and q'' (Hermite), 1e-3 for the linearly interpolated force coefficients (relative)."""
+    and q'' (Hermite), 1e-3 for the linearly interpolated force coefficients (relative),
+    and the slopes of the linearly interpolated ones are their path derivatives."""
     rng = np.random.default_rng(5)
     wps = [
         Pose.from_array(HOME + rng.uniform(-1, 1, 6) * [0.03, 0.03, 0.03, 0.087, 0.087, 0.087])
@@ -211,7 +212,14 @@ def test_path_derivatives_match_finite_differences() -> None:
     np.testing.assert_allclose(
         log_so3(pp.rotation @ np.swapaxes(pm.rotation, 1, 2)) / (2 * e), p0.d1[:, 3:], atol=1e-7
     )
-    d = TermTable(ROBOT, path, "complete").at(s)
+    table = TermTable(ROBOT, path, "complete")
+    d = table.at(s)
+    # The slopes of the linearly interpolated columns are their derivatives between the
+    # table's points (central differences well inside a table interval agree to rounding).
+    dm, dp = table.at(s - 1e-7), table.at(s + 1e-7)
+    for slope, field in (("q4", "q3"), ("dfu", "fu"), ("dfx", "fx"), ("df0", "f0"), ("w4", "w3")):
+        fd = (getattr(dp, field) - getattr(dm, field)) / 2e-7
+        np.testing.assert_allclose(getattr(d, slope), fd, atol=1e-5 * np.abs(fd).max() + 1e-9)
     for got, want, tol in (
         (d.q1, t0.q1, 1e-6), (d.q2, t0.q2, 1e-6),
         (d.fu, t0.force_u, 1e-3), (d.fx, t0.force_x, 1e-3), (d.f0, t0.force_0, 1e-3),
