@@ -19,9 +19,13 @@
    minimizes T plus a proximal term on the shape; a trust region accepts or rejects the
    steps (:func:`_sqp`). Every iterate also gives a feasible profile at once: its own
    shape, slowed by the time scaling that makes its true constraints hold at the points
-   (:func:`_fitted`). The SQP stops when that fitted duration falls by less than
-   ``_GAIN`` in a step (each step costs one QP; the last per mille of duration cost the
-   old fixed point most of its QPs), or at its fixed point, whichever comes first. The
+   (:func:`_fitted`). The SQP stops on the optimality gap: toppra's time-optimal
+   duration T* without jerk limits is a lower bound, so a fitted duration T_f within
+   ``_CLOSE`` of it leaves nothing worth a QP, and otherwise the SQP goes on while its
+   steps take at least ``_KAPPA`` of the gap T_f − T* off T_f (each step costs a QP: an
+   easy path stops after a few, a hard one works for as long as it gains), with more
+   patience while T_f is over the planner's target ``_TARGET`` past T*. It also stops at
+   its fixed point, whichever comes first. The
    constraints hold at the nodes, the interval midpoints and where the profile crosses a
    knot of the spline (x''' jumps there); the jerk, one-sided at a node, at both ends of
    every interval as well, and from both sides of a knot.
@@ -67,8 +71,11 @@ _REJECT = 0.02  # a step whose worst constraint grows by more is rejected
 _MIN_TRUST = 1e-3
 _STRETCH = 1.1  # slowing of a reference the QP finds no feasible neighbour of
 _MAX_STRETCH = 10
-_PATIENCE = 1  # SQP steps over which ...
-_GAIN = 5e-3  # ... the fitted duration must fall by this much (relative) to go on
+_NEAR = 5e-3  # an iterate this close to fitting (relative) may end the SQP
+_CLOSE = 0.03  # a fitted duration this close to toppra's (relative) ends it at once
+_KAPPA = 0.05  # else each step must take this share of the gap to toppra's off it ...
+_PATIENCE = (1, 3)  # ... over this many steps, within the target and over it
+_TARGET = 0.2  # the durations the planner is held to: at most this over toppra's
 
 
 def planning_factors(b: dict[str, float]) -> dict[str, float]:
@@ -636,7 +643,7 @@ def jerk_limited(
     # After a tightening the profile is nearly right: a small trust region keeps it there.
     trust: Trust = (0.2, 0.3, _T_TRUST) if start is None else (0.02, 0.03, 0.1 * _T_TRUST)
     try:
-        T, nodes = _sqp(qp, terms_at, knots, b, f, nodes, T0, trust, stats)
+        T, nodes = _sqp(qp, terms_at, knots, b, f, nodes, T0, trust, stats, top.duration)
     finally:
         stats.add(qp)
     T_out = max(dt, float(np.ceil(T / dt - 1e-9)) * dt)
@@ -683,11 +690,14 @@ def _sqp(
     T: float,
     trust0: Trust,
     stats: QPStats,
+    T_lb: float,
 ) -> tuple[float, tuple[Array, Array, Array]]:
     """Sequential QPs with a trust region (Nocedal & Wright, *Numerical Optimization*,
     §18.5): a step whose true constraints come out clearly worse than where it started is
     rejected and the region shrunk; an accepted one that overshoots shrinks it too, a good
-    one lets it grow back. Returns the duration and the normalized nodes."""
+    one lets it grow back. ``T_lb`` is toppra's duration, the lower bound the stop rule
+    measures the gap to (module docstring). Returns the duration and the normalized
+    nodes."""
     d = 1.0 / qp.K
     length = qp.S
     slack = 1.0 + 0.5 * _MARGIN
@@ -764,11 +774,17 @@ def _sqp(
         if T_fit < fit[0]:
             fit = (T_fit, nodes)
         fits.append(fit[0])
-        # Diminishing returns: the SQP's own iterate is nearly feasible (slowing it to fit
-        # costs less than _GAIN) and the last _PATIENCE steps took less than _GAIN off the
-        # duration the iterates fit in; the fitted one keeps every constraint at its points.
-        near = T_fit <= T * (1.0 + _GAIN)
-        if near and len(fits) > _PATIENCE and fits[-1 - _PATIENCE] - fits[-1] < _GAIN * fits[-1]:
+        # The optimality gap: once the SQP's own iterate nearly fits (slowing it costs less
+        # than _NEAR), stop if the fitted duration is close to toppra's lower bound, or if
+        # the last steps took too little of what is left to gain off it; the fitted one
+        # keeps every constraint at its points.
+        near = T_fit <= T * (1.0 + _NEAR)
+        gap = fit[0] - T_lb
+        patience = _PATIENCE[0] if fit[0] <= (1.0 + _TARGET) * T_lb else _PATIENCE[1]
+        if near and (
+            gap <= _CLOSE * T_lb
+            or (len(fits) > patience and fits[-1 - patience] - fits[-1] < _KAPPA * gap)
+        ):
             keep()
             return done()
         if bad:
