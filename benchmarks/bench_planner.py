@@ -366,40 +366,43 @@ def random_suite(robot: Robot, seed: int, count: int, repeat: int) -> list[str]:
     """(e) The planner on ``count`` random smooth paths of ``seed`` (:func:`random_paths`):
     each path's duration against toppra's time-optimal one under the same slider and
     platform limits without jerk, and its planning time against toppra alone (medians of
-    ``repeat``, alternately); per seed the median and the worst of both ratios (targets:
+    ``repeat``, alternately; the ratio of CPU times too, which other jobs on a shared
+    machine stretch less); per seed the median and the worst of both ratios (targets:
     planning median ≤ 5×, worst ≤ 10× toppra alone; every duration ≤ 1.2× toppra)."""
     print(f"\n(e) random smooth 10-waypoint paths, seed {seed}: {count} paths, planning time")
     print(f"    median of {repeat} vs toppra alone")
     head = (
         f"{'seed':>4} {'#':>3} {'length':>6} {'ours':>6} {'toppra':>6} {'ratio':>6} "
-        f"{'plan ms':>8} {'alone ms':>8} {'x':>5} {'ADMM':>5} {'QPs':>4}  binding"
+        f"{'plan ms':>8} {'alone ms':>8} {'x':>5} {'CPU x':>5} {'ADMM':>5} {'QPs':>4}  binding"
     )
     print(head)
     print("-" * len(head))
     xs: list[float] = []
+    cpus: list[float] = []
     ratios: list[float] = []
     for i, wps in enumerate(random_paths(robot, seed, count)):
         plan = plan_path_detailed(robot, wps)
         traj = plan.trajectory
         assert traj.limits.ok, (seed, i, traj.limits.violations())
         t_top = float(traj.info["toppra_duration"])  # type: ignore[arg-type]
-        ms, base = paired(
+        ms, base, cpu = paired_cpu(
             lambda w=wps: plan_path_detailed(robot, w),  # type: ignore[misc]
             toppra_alone(robot, wps),
             repeat,
         )
         xs.append(ms / base)
+        cpus.append(cpu)
         ratios.append(traj.duration / t_top)
         print(
             f"{seed:>4} {i:>3} {plan.path.length:6.3f} {traj.duration:6.3f} {t_top:6.3f} "
-            f"{ratios[-1]:6.3f} {ms * 1e3:8.1f} {base * 1e3:8.1f} {xs[-1]:5.1f} "
+            f"{ratios[-1]:6.3f} {ms * 1e3:8.1f} {base * 1e3:8.1f} {xs[-1]:5.1f} {cpu:5.1f} "
             f"{traj.info['qp_iterations']:>5} {traj.info['qp_solves']:>4}  {traj.binding_limit}"
         )
     med, worst = statistics.median(xs), max(xs)
     print(
-        f"seed {seed}: planning {med:.1f}x median, {worst:.1f}x worst (targets <= 5x, <= 10x); "
-        f"duration {statistics.median(ratios):.3f}x toppra median, {max(ratios):.3f}x worst "
-        f"(target <= 1.2x)"
+        f"seed {seed}: planning {med:.1f}x median, {worst:.1f}x worst (targets <= 5x, <= 10x; "
+        f"CPU time {statistics.median(cpus):.1f}x, {max(cpus):.1f}x); duration "
+        f"{statistics.median(ratios):.3f}x toppra median, {max(ratios):.3f}x worst (target <= 1.2x)"
     )
     misses = []
     if med > 5.0:
