@@ -51,11 +51,12 @@ from planner.toppra_profile import PathDerivatives, TermsAt, ToppraProfile, spee
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
 
-_KEEP = 0.3  # a slider channel below this share of its bound everywhere is left out of the QP
+_KEEP = 0.6  # a slider channel below this share of its bound everywhere is left out of the QP
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
 _PER_RAMP = 3  # QP intervals per ramp time (the platform's acceleration over its jerk)
 _NODES = (24, 400)  # fewest and most QP intervals
-_EPS_QP = 3e-4  # OSQP's tolerance (the rows are in units of their bound)
+_EPS_QP = 6e-4  # OSQP's tolerance (the rows are in units of their bound)
+_CROSS_GAP = 2.0  # a knot crossing keeps this many OSQP tolerances from its interval's ends
 _MAX_ADMM = 1000  # per warm solve; four times that for a cold one
 _RHO = 0.1  # OSQP's first step size (adaptive after); fewer ADMM iterations here than 1.0
 _INEXACT = ("maximum iterations reached", "solved inaccurate")
@@ -69,12 +70,14 @@ _TOL_T = 2e-4  # the duration has settled when it moves less than this (relative
 _STALL = 1.01  # a settled SQP is accepted up to this ratio (the sampled check decides)
 _REJECT = 0.02  # a step whose worst constraint grows by more is rejected
 _MIN_TRUST = 1e-3
+_PIN_TRUST = 1.0  # the trust region's scaling on a first rejection (the crossings pinned)
 _STRETCH = 1.1  # slowing of a reference the QP finds no feasible neighbour of
 _MAX_STRETCH = 10
 _NEAR = 5e-3  # an iterate this close to fitting (relative) may end the SQP
 _CLOSE = 0.03  # a fitted duration this close to toppra's (relative) ends it at once
 _KAPPA = 0.05  # else each step must take this share of the gap to toppra's off it ...
 _PATIENCE = (1, 3)  # ... over this many steps, within the target and over it
+_STALL_QPS = 3  # ... or over this many times as many QPs, rejected ones too
 _TARGET = 0.2  # the durations the planner is held to: at most this over toppra's
 
 
@@ -215,6 +218,8 @@ class _Linearized:
     jerk: tuple[Array, Array, Array]  # (Q, 8)
     dacc: tuple[Array, Array, Array]  # d/ds of acc; zero at the knots, whose s is fixed
     djerk: tuple[Array, Array, Array]  # d/ds of jerk, likewise
+    crossed: Index  # (W − 2,) the interval in which the reference crosses each inner knot
+    knots: Array  # (W − 2,) the inner knots
 
     def ratios(self, T: float) -> tuple[float, Array, Array]:
         """Speed, acceleration-channel and jerk-channel ratios of the reference itself, its
@@ -324,7 +329,7 @@ def _linearize(
         # The position's fourth path derivative vanishes on the cubic spline.
         moves * np.concatenate([dj.q4, np.zeros_like(gp3), gw4], axis=1) / jb,
     )
-    return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk, dacc, djerk)
+    return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk, dacc, djerk, kc, knots[1:-1])
 
 
 _FIELDS = (
@@ -401,6 +406,7 @@ class TimeQP:
         self.colmap = np.cumsum(~self.fixed) - 1
         self.active_a = np.zeros(14, dtype=bool)
         self.active_j = np.zeros(8, dtype=bool)
+        self.pinned = False  # whether the knot crossings keep their intervals
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
         self.iterations = self.setups = self.solves = 0
@@ -481,6 +487,19 @@ class TimeQP:
                             np.full(K1, np.inf), [T_r * (1 + dT_up) / Tsc]]),
             1,
         )  # fmt: skip
+        # With ``pinned``, each knot stays in the interval the reference crosses it in:
+        # x''' jumps at a knot, so a node or an interval end carried across it meets the
+        # other side's coefficients, which no linearization at the reference sees. A little
+        # more than OSQP's tolerance from the interval's ends where the reference keeps it,
+        # else the solver could still tip a node across. Unpinned, the rows are void (the
+        # same sparsity either way) and the crossings move freely.
+        kc, sk = lin.crossed, lin.knots / S
+        gap = _CROSS_GAP * _EPS_QP
+        free_ = np.full(len(kc), np.inf)
+        lo_gap = np.clip(sk - s_r[kc] / S, 0.0, gap)
+        hi_gap = np.clip(s_r[kc + 1] / S - sk, 0.0, gap)
+        block(kc, np.ones(len(kc)), -free_, sk - lo_gap if self.pinned else free_, 1)
+        block(kc + 1, np.ones(len(kc)), sk + hi_gap if self.pinned else -free_, free_, 1)
         # Speeds: σ(p) ≤ cap T, exactly linear; σ ≥ 0 inside the intervals too.
         # Where no speed moves (a cusp of the path) the cap is unbounded: that row is void.
         cp = lin.cap_pts
@@ -632,8 +651,14 @@ def jerk_limited(
     length = float(knots[-1])
     T0 = top.duration + ramp if start is None else start.duration
     # The profile's features last a ramp time or longer (an acceleration can change no
-    # faster): a few QP intervals per ramp resolve them, however long the motion.
-    K = int(np.clip(np.ceil(_PER_RAMP * T0 / ramp), _NODES[0], _NODES[1]))
+    # faster): a few QP intervals per ramp resolve them, however long the motion. A
+    # tightening round keeps its start's grid: resampled onto another, the start's knot
+    # crossings and jerk steps would move off the balance the SQP found for them.
+    K = (
+        int(np.clip(np.ceil(_PER_RAMP * T0 / ramp), _NODES[0], _NODES[1]))
+        if start is None
+        else len(start.jerk)
+    )
     tau = np.arange(K + 1) / K
     s, v, a = top.fir(tau * T0, ramp) if start is None else start.nodes_at(tau * T0)
     nodes = (s, v * T0, a * T0**2)  # per unit of τ
@@ -709,6 +734,15 @@ def _sqp(
     # The shortest iterate once slowed until it fits (_fitted), and how that went down.
     fit = (_fitted(lin, T), nodes)
     fits = [fit[0]]
+    tried = [fit[0]]  # the same after every QP, rejected ones too
+
+    def stalled() -> bool:
+        # Every QP costs alike, a rejected one too: however far the SQP's own iterate is
+        # from fitting, it stops once _STALL_QPS times the patience of QPs in a row took
+        # less than _KAPPA of the gap off the fitted duration (that iterate is returned).
+        gap = fit[0] - T_lb
+        n = _STALL_QPS * (_PATIENCE[0] if fit[0] <= (1.0 + _TARGET) * T_lb else _PATIENCE[1])
+        return len(tried) > n and tried[-1 - n] - tried[-1] < _KAPPA * gap
 
     def done() -> tuple[float, tuple[Array, Array, Array]]:
         if best is not None and best[0][0] == 0.0 and best[1] <= fit[0]:
@@ -761,8 +795,17 @@ def _sqp(
             abs(T_c - T) / T,
         )
         if worst_c > max(worst, slack) + _REJECT and trust[0] > _MIN_TRUST:
-            trust = _resized(trust, 0.3, trust0)
-            continue  # rejected: the linear model was too far off that far out
+            # Rejected: the linear model was too far off that far out. Most often a knot
+            # crossing moved into the next interval (x''' jumps there, module docstring):
+            # the retry keeps every crossing where it is, in a smaller region.
+            trust = _resized(trust, 0.3 if qp.pinned else _PIN_TRUST, trust0)
+            qp.pinned = True
+            tried.append(fit[0])
+            if stalled():
+                keep()
+                return done()
+            continue
+        qp.pinned = False
         dT = abs(T_c - T) / T
         # How much of the violation the QP promised to remove did go (it promised all).
         good = worst_c <= slack or (worst > slack and (worst - worst_c) > 0.5 * (worst - 1.0))
@@ -774,6 +817,7 @@ def _sqp(
         if T_fit < fit[0]:
             fit = (T_fit, nodes)
         fits.append(fit[0])
+        tried.append(fit[0])
         # The optimality gap: once the SQP's own iterate nearly fits (slowing it costs less
         # than _NEAR), stop if the fitted duration is close to toppra's lower bound, or if
         # the last steps took too little of what is left to gain off it; the fitted one
@@ -781,9 +825,12 @@ def _sqp(
         near = T_fit <= T * (1.0 + _NEAR)
         gap = fit[0] - T_lb
         patience = _PATIENCE[0] if fit[0] <= (1.0 + _TARGET) * T_lb else _PATIENCE[1]
-        if near and (
-            gap <= _CLOSE * T_lb
-            or (len(fits) > patience and fits[-1 - patience] - fits[-1] < _KAPPA * gap)
+        if stalled() or (
+            near
+            and (
+                gap <= _CLOSE * T_lb
+                or (len(fits) > patience and fits[-1 - patience] - fits[-1] < _KAPPA * gap)
+            )
         ):
             keep()
             return done()
