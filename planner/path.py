@@ -49,7 +49,14 @@ from control.robot import Robot
 from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner import fused
 from planner.limits import slider_jerk
-from planner.retime import QPStats, SpeedProfile, jerk_limited, planning_factors, tighten
+from planner.retime import (
+    QPStats,
+    SpeedProfile,
+    jerk_limited,
+    planning_factors,
+    slowing,
+    tighten,
+)
 from planner.toppra_profile import PathDerivatives, ToppraProfile, limit_bounds, toppra_profile
 from planner.trajectory import Trajectory, build_trajectory
 
@@ -506,7 +513,12 @@ def plan_path_detailed(
             return PathPlan(traj, path, prof, top)
         if rounds == _MAX_TIGHTEN:
             break
-        tighten(f, {k: rep.ratios[k] for k in bad})
+        over = {k: rep.ratios[k] for k in bad}
+        lam = slowing(over)
+        if lam is not None:  # an overshoot a time scaling mends: no QP for it
+            prof = prof.slowed(lam, dt)
+            continue
+        tighten(f, over)
         prof = jerk_limited(table.at, top, path.knots, b, f, ramp, dt, stats, start=prof)
     raise LimitViolationError(
         f"could not keep the limits {bad} on every sample after {_MAX_TIGHTEN} tightening "

@@ -94,6 +94,23 @@ def tighten(f: dict[str, float], overshoot: dict[str, float]) -> None:
         f[name] *= (1.0 - _MARGIN) / ratio
 
 
+#: How each kind of limit scales with a time scaling s(λt): speeds as λ, accelerations as
+#: λ², jerks as λ³ (forces have a static part that does not: they have no entry).
+_ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
+
+
+def slowing(overshoot: dict[str, float]) -> float | None:
+    """The time-scaling factor λ < 1 that brings every named limit its measured overshoot
+    ratio (and the margin) back inside, or None where one is a force."""
+    lam = 1.0
+    for name, ratio in overshoot.items():
+        order = _ORDER.get(name.rsplit("_", 1)[-1])
+        if order is None:
+            return None
+        lam = min(lam, ((1.0 - _MARGIN) / ratio) ** (1.0 / order))
+    return lam
+
+
 # ---- 2. the jerk-limited profile -----------------------------------------------------
 
 
@@ -124,6 +141,16 @@ class SpeedProfile:
         sd = np.concatenate([[0.0], np.cumsum(h * sdd[:-1] + h**2 / 2 * j)])
         s = np.concatenate([[0.0], np.cumsum(h * sd[:-1] + h**2 / 2 * sdd[:-1] + h**3 / 6 * j)])
         return cls(h, j, s, sd, sdd)
+
+    def slowed(self, lam: float, dt: float) -> SpeedProfile:
+        """The time scaling s(λ' t), λ' ≤ ``lam`` the nearest that keeps the duration a
+        multiple of ``dt``: the same nodes, ṡ × λ', s̈ × λ'², s⃛ × λ'³, exactly from rest
+        to rest (every speed, acceleration and jerk along the path scales alike)."""
+        T = float(np.ceil(self.duration / lam / dt - 1e-9)) * dt
+        k = self.duration / T
+        return SpeedProfile(
+            T / len(self.jerk), self.jerk * k**3, self.s, self.sd * k, self.sdd * k**2
+        )
 
     def times_at(self, targets: Array) -> Array:
         """Times at which s(t) reaches each of the path positions ``targets`` (exactly 0 and
@@ -409,6 +436,10 @@ class TimeQP:
         self.pinned = False  # whether the knot crossings keep their intervals
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
+        self._kept: Index = np.zeros(0, dtype=np.intp)
+        self._shape: bytes = b""
+        self._y: Array | None = None
+        self._rho = _RHO
         self.iterations = self.setups = self.solves = 0
 
     def _point_rows(
@@ -573,23 +604,36 @@ class TimeQP:
         q = -w * z_ref
         q[-1] += 1.0  # minimize T
         solver = self._solver
+        # A new sparsity that only moved points between intervals (a knot crossing into
+        # the next one) keeps the rows in the same order: the last duals and step size
+        # still fit them, and the new workspace starts warm.
+        shape = b"".join(x.tobytes() for x in (self.active_a, self.active_j)) + bytes(
+            str(len(self._kept)), "ascii"
+        )
+        carried = new and self._y is not None and shape == self._shape
+        cold = new and not carried
         if new or solver is None:
             A.data = Ax
             solver = self._solver = osqp.OSQP(algebra="builtin")  # no search for others
             solver.setup(
                 sp.diags(w, format="csc"), q, A, l_, u_, verbose=False, eps_abs=_EPS_QP,
-                eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM, rho=_RHO,
-                adaptive_rho_interval=25, check_termination=5,
+                eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM,
+                rho=self._rho if carried else _RHO, adaptive_rho_interval=25,
+                check_termination=5,
             )  # fmt: skip
-            solver.warm_start(x=z_ref)
-            self._key = key
+            if carried:
+                solver.warm_start(x=z_ref, y=self._y)
+            else:
+                solver.warm_start(x=z_ref)
+            self._key, self._shape = key, shape
             self.setups += 1
         else:
             solver.update(q=q, l=l_, u=u_, Ax=Ax)
             solver.warm_start(x=z_ref)  # the positions' steps start from 0 (duals kept)
-        # A cold start (a new sparsity) gets more ADMM iterations than a warm one.
-        solver.update_settings(max_iter=_MAX_ADMM * (4 if new else 1))
+        # A cold start (new rows) gets more ADMM iterations than a warm one.
+        solver.update_settings(max_iter=_MAX_ADMM * (4 if cold else 1))
         res = solver.solve(raise_error=False)
+        self._y, self._rho = np.asarray(res.y, dtype=float), float(res.info.rho_estimate)
         self.iterations += int(res.info.iter)
         self.solves += 1
         x = self.x_fixed.copy()
@@ -812,6 +856,7 @@ def _sqp(
         bad = worst_c > 1.0 + _REJECT and not (
             worst > slack and worst - worst_c > 0.1 * (worst - 1.0)
         )
+        T_prev = T
         nodes, T, lin, worst, ra, rj = cand, T_c, lin_c, worst_c, ra_c, rj_c
         T_fit = _fitted(lin, T)
         if T_fit < fit[0]:
@@ -825,10 +870,15 @@ def _sqp(
         near = T_fit <= T * (1.0 + _NEAR)
         gap = fit[0] - T_lb
         patience = _PATIENCE[0] if fit[0] <= (1.0 + _TARGET) * T_lb else _PATIENCE[1]
+        # What the next QP could still take off, as this one's model sees it: what slowing
+        # the iterate to fit costs, and the step it just took in T (at a fixed point both
+        # vanish); too little of the gap is not worth that QP.
+        promise = T_fit - T + max(T_prev - T, 0.0)
         if stalled() or (
             near
             and (
                 gap <= _CLOSE * T_lb
+                or promise < _KAPPA * gap
                 or (len(fits) > patience and fits[-1 - patience] - fits[-1] < _KAPPA * gap)
             )
         ):
