@@ -551,6 +551,13 @@ class TimeQP:
         g_dyn = (y1 * sa + y2 * sv**2) / T_r**2
         c_a, c_v, c_t = y1 / T_r**2, 2 * y2 * sv / T_r**2, -2 * g_dyn / T_r
         c_s = (e1 * sa + e2 * sv**2) / T_r**2 + e0
+        # Where the profile crosses a knot the point stays at the knot and its time moves:
+        # a change δs of the profile at the reference's time reaches the knot δτ = −δs/σ
+        # earlier, and the row moves with ∂g/∂τ (σ' = α, α' constant on the interval).
+        at_knot = np.tile(np.arange(len(pa.k)) >= 2 * K + 1, len(ma))
+        sj = np.tile(pa.j, len(ma))
+        dg = (y1 * sj + 2 * y2 * sv * sa) / T_r**2
+        c_s = np.where(at_knot, -dg / np.maximum(sv, 1e-12), c_s)
         c, v = self._point_rows(pa, c_s, c_v, c_a, 0 * c_a, c_t)
         base = c_s * ss + c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
         lim = np.maximum(1.0, np.abs(y0))  # gravity alone may sit at the bound
@@ -564,6 +571,9 @@ class TimeQP:
         c_j, c_a = z1 / T_r**3, 3 * z2 * sv / T_r**3
         c_v, c_t = (3 * z2 * sa + 3 * z3 * sv**2) / T_r**3, -3 * g / T_r
         c_s = (e1 * sj + 3 * e2 * sv * sa + e3 * sv**3) / T_r**3
+        at_knot = np.tile(np.arange(len(pj.k)) >= 3 * K, len(mj))
+        dg = (3 * z2 * (sa**2 + sv * sj) + 3 * z3 * sv**2 * sa) / T_r**3
+        c_s = np.where(at_knot, -dg / np.maximum(sv, 1e-12), c_s)
         c, v = self._point_rows(pj, c_s, c_v, c_a, c_j, c_t)
         base = c_s * ss + c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
         block(c, v, base - 1.0, base + 1.0, 5)
