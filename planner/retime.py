@@ -520,17 +520,17 @@ class TimeQP:
         )  # fmt: skip
         # With ``pinned``, each knot stays in the interval the reference crosses it in:
         # x''' jumps at a knot, so a node or an interval end carried across it meets the
-        # other side's coefficients, which no linearization at the reference sees. A little
-        # more than OSQP's tolerance from the interval's ends where the reference keeps it,
-        # else the solver could still tip a node across. Unpinned, the rows are void (the
-        # same sparsity either way) and the crossings move freely.
+        # other side's coefficients, which no linearization at the reference sees. The
+        # nodes keep a little more than OSQP's tolerance from the knot (as far as the trust
+        # region lets them move), else the solver could still tip one across. Unpinned,
+        # the rows are void (the same sparsity either way) and the crossings move freely.
         kc, sk = lin.crossed, lin.knots / S
         gap = _CROSS_GAP * _EPS_QP
         free_ = np.full(len(kc), np.inf)
-        lo_gap = np.clip(sk - s_r[kc] / S, 0.0, gap)
-        hi_gap = np.clip(s_r[kc + 1] / S - sk, 0.0, gap)
-        block(kc, np.ones(len(kc)), -free_, sk - lo_gap if self.pinned else free_, 1)
-        block(kc + 1, np.ones(len(kc)), sk + hi_gap if self.pinned else -free_, free_, 1)
+        below = np.maximum(sk - gap, s_r[kc] / S - ds)  # as far as the trust region lets
+        above = np.minimum(sk + gap, s_r[kc + 1] / S + ds)
+        block(kc, np.ones(len(kc)), -free_, below if self.pinned else free_, 1)
+        block(kc + 1, np.ones(len(kc)), above if self.pinned else -free_, free_, 1)
         # Speeds: σ(p) ≤ cap T, exactly linear; σ ≥ 0 inside the intervals too.
         # Where no speed moves (a cusp of the path) the cap is unbounded: that row is void.
         cp = lin.cap_pts
