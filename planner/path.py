@@ -543,7 +543,9 @@ def plan_path(
     time-optimal profile without jerk limits (``info["toppra_duration"]``), the SQP of
     :mod:`planner.retime` the jerk-limited one, and every sample of the result keeps every
     slider and platform limit (``traj.limits.ok``); where sampling between the QP's nodes
-    shows an overshoot, the bound is tightened by it and the QP re-solved.
+    shows an overshoot, the profile is slowed by the time scaling that mends it (speeds,
+    accelerations and jerks scale as λ, λ², λ³), or, for a force, whose static part does
+    not scale, the bound is tightened by it and the QP re-solved.
 
     Parameters
     ----------

@@ -24,13 +24,21 @@
    ``_CLOSE`` of it leaves nothing worth a QP, and otherwise the SQP goes on while its
    steps take at least ``_KAPPA`` of the gap T_f − T* off T_f (each step costs a QP: an
    easy path stops after a few, a hard one works for as long as it gains), with more
-   patience while T_f is over the planner's target ``_TARGET`` past T*. It also stops at
-   its fixed point, whichever comes first. The
+   patience while T_f is over the planner's target ``_TARGET`` past T*. It stops before
+   a QP whose own model promises less than that (what slowing the iterate to fit costs,
+   plus its last step in T), and after ``_STALL_QPS`` times the patience of QPs, rejected
+   ones too, that gained too little. It also stops at its fixed point, whichever comes
+   first. The
    constraints hold at the nodes, the interval midpoints and where the profile crosses a
    knot of the spline (x''' jumps there); the jerk, one-sided at a node, at both ends of
-   every interval as well, and from both sides of a knot.
+   every interval as well, and from both sides of a knot. A crossing's rows are
+   linearized at the knot, whose time moves with the profile (δτ = −δs/σ); a node carried
+   across a knot meets the other side's x''', which the linearization cannot see, so a
+   step rejected for it is retried with every crossing held in its interval.
 3. The duration is rounded up to a multiple of the sampling period (a slowing
-   time-scaling keeps every limit), and the jerk sequence is integrated exactly from
+   time-scaling keeps every limit; :meth:`SpeedProfile.slowed` is the same scaling for
+   an overshoot the samples find between the QP's points), and the jerk sequence is
+   integrated exactly from
    rest, corrected by the minimum-norm change that lands exactly at rest at s = S (a 3×3
    solve), so the boundary conditions hold to rounding whatever OSQP's tolerance.
 """
@@ -879,16 +887,18 @@ def _sqp(
         # keeps every constraint at its points.
         near = T_fit <= T * (1.0 + _NEAR)
         gap = fit[0] - T_lb
-        patience = _PATIENCE[0] if fit[0] <= (1.0 + _TARGET) * T_lb else _PATIENCE[1]
+        within = fit[0] <= (1.0 + _TARGET) * T_lb
+        patience = _PATIENCE[0] if within else _PATIENCE[1]
         # What the next QP could still take off, as this one's model sees it: what slowing
         # the iterate to fit costs, and the step it just took in T (at a fixed point both
-        # vanish); too little of the gap is not worth that QP.
+        # vanish); too little of the gap is not worth that QP within the target (over it,
+        # the patience rule decides).
         promise = T_fit - T + max(T_prev - T, 0.0)
         if stalled() or (
             near
             and (
                 gap <= _CLOSE * T_lb
-                or promise < _KAPPA * gap
+                or (within and promise < _KAPPA * gap)
                 or (len(fits) > patience and fits[-1 - patience] - fits[-1] < _KAPPA * gap)
             )
         ):
