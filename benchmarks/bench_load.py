@@ -8,31 +8,27 @@ The 50 clients are threads over 5 zenoh sessions (10 each): 50 sessions in one p
 of this 2-core machine spend its CPU on their own runtimes (measured: the service's
 setpoints then arrive up to 350 ms late everywhere), which is a test artefact, not what
 50 clients on their own machines would do to the service. ``run_load`` is also what
-``tests/service/test_load.py`` runs."""
+``tests/system/test_load.py`` runs."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import zenoh
 
+from benchmarks.clients import PACE, start_clients
 from control import load_robot
-from service.launch import LocalStack
-from service.network import make_config
+from service.stack.launch import LocalStack
 
 ROBOT = load_robot()
 HOME = np.asarray(ROBOT.home.position)
 CLIENTS = 50
 QUERIES_EACH = 10
-PACE = 0.5  # [s] between one client's queries: 100 queries/s from the 50, half of them plans
-SESSIONS = 5
 
 
 @dataclass
@@ -79,8 +75,7 @@ class LoadResult:
 
 def _drive_counts(stack: LocalStack) -> np.ndarray:
     time.sleep(0.15)  # the drives classify a late setpoint 0.1 s after it came
-    with stack._lock:
-        fb = stack.feedback[-1]
+    fb = stack.latest("feedback") or {}
     keys = ("late_samples", "late_in_host_stalls", "host_stalls", "host_stall_longest")
     return np.array([fb.get(k, 0) for k in keys], dtype=float)  # none on the sim clock
 
@@ -93,40 +88,27 @@ def run_load(
     every PACE seconds, while this thread moves the robot back and forth until they are
     done (and for at least as long as they would take)."""
     res = LoadResult(queries=clients * queries if kinds else 0)
-    lock = threading.Lock()
     before = _drive_counts(stack)
-    with stack._lock:
-        cmd0 = len(stack.cmd)
-    sessions = [zenoh.open(make_config(connect=[stack.endpoint])) for _ in range(SESSIONS)]
+    cmd0 = stack.count("cmd")
 
-    def client(i: int) -> None:
-        sess = sessions[i % len(sessions)]
-        time.sleep(PACE * i / clients)  # spread the clients over one period
-        for k in range(queries):
-            time.sleep(PACE)
-            name = kinds[(i + k) % len(kinds)]
-            body = {"kind": "ptp", "target": {"position": (HOME + [0, 0.01 * (k % 5), 0]).tolist()}}
-            t0 = time.perf_counter()
-            got = list(sess.get(stack.keys[name], payload=json.dumps(body).encode(), timeout=15.0))
-            dt = time.perf_counter() - t0
-            oks = [json.loads(r.ok.payload.to_bytes()) for r in got if r.ok is not None]
-            with lock:
-                res.replies.append(len(got))
-                res.latency.append(dt)
-                if name == "check":
-                    res.check_latency.append(dt)
-                if len(got) != 1 or len(oks) != 1:
-                    res.failures.append(f"client {i} query {k} ({name}): {len(got)} replies")
-                elif not oks[0].get("ok"):
-                    err = oks[0]["error"]
-                    if err.get("details", {}).get("status") == "busy":
-                        res.busy += 1
-                    else:
-                        res.failures.append(f"client {i} query {k} ({name}): {err}")
+    def on_reply(i: int, k: int, name: str, n: int, msg: dict[str, Any] | None, dt: float) -> None:
+        res.replies.append(n)
+        res.latency.append(dt)
+        if name == "check":
+            res.check_latency.append(dt)
+        if msg is None:
+            res.failures.append(f"client {i} query {k} ({name}): {n} replies")
+        elif not msg.get("ok"):
+            err = msg["error"]
+            if err.get("details", {}).get("status") == "busy":
+                res.busy += 1
+            else:
+                res.failures.append(f"client {i} query {k} ({name}): {err}")
 
-    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients if kinds else 0)]
-    for t in threads:
-        t.start()
+    threads, sessions = start_clients(
+        stack, clients if kinds else 0, kinds or ("status",), lambda k: k < queries, on_reply,
+        HOME,
+    )  # fmt: skip
     until = time.monotonic() + PACE * (queries + 1)
     moves = 0
     while any(t.is_alive() for t in threads) or time.monotonic() < until:
@@ -145,8 +127,7 @@ def run_load(
     late, by_host, stalls, _ = after - before
     res.late, res.late_by_host, res.host_stalls = int(late), int(by_host), int(stalls)
     res.host_stall_longest = float(after[3])
-    with stack._lock:
-        res.setpoints = sum(len(m["samples"]) for m in stack.cmd[cmd0:])
+    res.setpoints = sum(len(m["samples"]) for m in stack.seen("cmd", cmd0))
     return res
 
 

@@ -20,7 +20,7 @@ On a fixed suite of 6-D waypoint paths (the paper's two cases as 2-waypoint path
       here independently of ``control/`` (target ≤ 3×).
 (d) the check planner under the load it must bear (50 clients, each a ptp check every
     0.5 s), in process and without zenoh (the service's own 50-client run is
-    ``benchmarks.bench_load``): reply p99 and ``busy`` refusals (see ``service.planning``).
+    ``benchmarks.bench_load``): reply p99 and ``busy`` refusals (see ``service.node.planning``).
 (e) paths the planner was not tuned on: per seed, 20 random smooth 10-waypoint paths
     (:func:`random_paths`: two sinusoids per coordinate filling x ±20 mm, y ±140 mm,
     z ±25 mm and ±3° about home, every pose of the dense check reachable with a condition
@@ -297,10 +297,10 @@ def stages(robot: Robot, wps: list[Pose], repeat: int) -> dict[str, float]:
 def checks_under_load(robot: Robot, clients: int = 50, queries: int = 10) -> list[str]:
     """(d) The check planner under the load it must bear, without zenoh: ``clients`` threads
     each sending ``queries`` ptp checks (five targets) every 0.5 s to one
-    ``service.planning.PlannerProcess``, from rest (identical checks: shared and cached)
+    ``service.node.planning.PlannerProcess``, from rest (identical checks: shared and cached)
     and from a moving state (every start state different: all planned, the queue bounded).
     Reply latency p50 / p99 / max and the ``busy`` refusals (target p99 <= 200 ms)."""
-    from service.planning import PlannerProcess
+    from service.node.planning import PlannerProcess
 
     proc = PlannerProcess(robot, dt=1e-3, model="complete", nice=5)
     home = np.asarray(robot.home.position)

@@ -1,4 +1,4 @@
-"""Benchmark: the motion service in real processes on loopback (service/launch.py).
+"""Benchmark: the motion service in real processes on loopback (service.stack.launch).
 
 1. Reply latency of accepted point-to-point requests, planning included: p50 / p99 over
    ``--requests`` requests (each replaces the previous motion). Target: p99 ≤ 20 ms.
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from control import load_robot
-from service.launch import LocalStack
+from service.stack.launch import LocalStack
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -51,9 +51,8 @@ def main() -> None:
         lat_ms = np.array(lat) * 1e3
 
         # 2. a long run of motions
-        with stack._lock:
-            n_cmd0 = len(stack.cmd)
-            late0 = stack.feedback[-1]["late_samples"]
+        n_cmd0 = stack.count("cmd")
+        late0 = (stack.latest("feedback") or {})["late_samples"]
         arrivals: list[float] = []
         pid = stack.procs["serve"].pid
         cpu0, wall0 = _cpu_seconds(pid), time.monotonic()
@@ -64,9 +63,8 @@ def main() -> None:
             stack.client.wait(r["motion_id"], timeout=30)
             k += 1
         cpu1, wall1 = _cpu_seconds(pid), time.monotonic()
-        with stack._lock:
-            msgs = stack.cmd[n_cmd0:]
-            late = stack.feedback[-1]["late_samples"] - late0
+        msgs = stack.seen("cmd", n_cmd0)
+        late = (stack.latest("feedback") or {})["late_samples"] - late0
         arrivals = [m["_received"] for m in msgs]
         samples = sum(len(m["samples"]) for m in msgs)
         lead = np.array([m["samples"][0]["t"] - m["_received"] for m in msgs]) * 1e3

@@ -1,6 +1,6 @@
 """Workspace queries a hexapod user expects: reachable or why not, how far along a direction,
 the working volume the default layout is designed for, and slices (the pictures are drawn
-in :mod:`service.plots`).
+by ``prrs workspace --png``).
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ whatever the host, and every run gives the same numbers to the bit::
             assert abs(fb["true_position"][-1][1] - 0.1) < 1e-5
             robot.advance(0.2)                            # 0.2 s more of simulated time
 
-``robot`` is a :class:`service.runner.SimRun` with recording on: ``client`` (a
+``robot`` is a :class:`service.stack.runner.SimRun` with recording on: ``client`` (a
 :class:`service.client.Client`), ``t`` (simulated time), ``run_until(t)``,
 ``advance(dt)``, ``wait(motion_id)``, ``wait_event(name)``, ``events``, ``true_pose()``,
 ``drives()`` (time and feedback SHA-256), ``stream()`` (the setpoints the drives play)
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.runner import SimRun
+from service.stack.runner import SimRun
 
 
 class SimRobot(SimRun):
@@ -43,15 +43,22 @@ class SimRobot(SimRun):
     def feedback(self) -> dict[str, np.ndarray]:
         """Every feedback sample up to now: ``t`` (N,), ``q`` and ``qd`` (N, 6) as
         measured, ``true_position`` (N, 3) and ``true_rotation`` (N, 3, 3) of the plant."""
-        with self.stack._lock:
-            # The drives' own samples (not repeats, nor what a test itself published there)
-            fb = [m for m in self.stack.feedback if not m.get("repeat") and "true_position" in m]
+        # The drives' own frames (not repeats, nor what a test itself published there)
+        frames = [
+            m["frame"] for m in self.stack.seen("feedback")
+            if not m.get("repeat") and "true_position" in m.get("frame", {})
+        ]  # fmt: skip
+
+        def column(key: str, width: int) -> np.ndarray:
+            rows = [np.asarray(f[key], dtype=float).reshape(-1, width) for f in frames]
+            return np.concatenate(rows) if rows else np.empty((0, width))
+
         return {
-            "t": np.asarray([m["t"] for m in fb]),
-            "q": np.asarray([m["q"] for m in fb]),
-            "qd": np.asarray([m["qd"] for m in fb]),
-            "true_position": np.asarray([m["true_position"] for m in fb]),
-            "true_rotation": np.asarray([m["true_rotation"] for m in fb]).reshape(-1, 3, 3),
+            "t": column("t", 1)[:, 0],
+            "q": column("q", 6),
+            "qd": column("qd", 6),
+            "true_position": column("true_position", 3),
+            "true_rotation": column("true_rotation", 9).reshape(-1, 3, 3),
         }
 
     def stream(self) -> dict[str, np.ndarray]:

@@ -3,10 +3,25 @@
 The drives advance the physics only over time their setpoints cover, and only up to the
 time budget a runner gave them ("run until T", as ROS 2's ``SimulateSteps`` or FMI's
 ``doStep``): otherwise time stands still, so there is nothing to brake for when nobody
-commands and no host is too slow (``shared/notes/sim-clock.md``). Time starts at 0 on
-the 1 ms grid; each step's measurement is published as ``{ns}/feedback`` stamped with
-simulated time, and folded into a SHA-256 of the feedback stream (t, q, q̇ as float64):
-the same setpoints give bit-identical physics, whatever the host.
+commands and no host is too slow (docs/clocks.md tells the background). Time starts at 0 on
+the 1 ms grid; every step's measurement is folded into a SHA-256 of the feedback stream
+(t, q, q̇ as float64): the same setpoints give bit-identical physics, whatever the host.
+
+The measurements go out in frames, as the wall-clock drives send theirs: one
+``{ns}/feedback`` message per ``frame`` of simulated time (20 ms), its samples in
+``frame`` (``t``, ``q``, ``qd`` and the plant's true pose) and the last of them in ``t``,
+``q``, ``qd``. Frames end on the simulated clock's grid of ``frame`` or at the time budget,
+and a frame is stepped only once the setpoints cover all of it: so where frames end never
+depends on when messages arrived, and neither does what the service decides at their
+ends. The service keeps its setpoints two frames ahead (``sim_lookahead``), so the drives
+step one frame while the service takes the one before: the two processes run side by side
+instead of taking turns. (The contract lets a frame end before the grid: where a message
+queued for a later time falls due, say.)
+
+``{ns}/sim/reset`` starts a new world without a new process (a stack that serves many
+tests): the plant at its start pose at rest, unbraked, its noise reseeded, its setpoints
+dropped, at the next whole second of simulated time; the hash restarts there. Its first
+feedback says ``"world_reset": true``, and the service starts over from it.
 
 While time stands still the drives re-publish their last feedback (``"repeat": true``)
 every 0.5 s of wall time: it tells a service that starts later where the sliders are,
@@ -18,7 +33,6 @@ for setpoints, the drives brake and log it.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import math
 import threading
@@ -30,18 +44,18 @@ import numpy as np
 import zenoh
 
 from control.errors import InvalidRequestError, PrrsError, number_in_range
-from control.plant import DriveSamples, MujocoPlant, PlantConfig
+from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
-from planner.request import decode_json
-from service.drives.setpoints import REENABLE_TOLERANCE, parse_setpoints
+from service.drives.plant_drives import PlantDrives, parse_setpoints
 from service.protocol import (
+    alive_who,
+    decode_body,
     encode,
     encode_measured,
     encode_reply,
     error_reply,
     internal_error_reply,
-    keys,
 )
 
 log = logging.getLogger("prrs.sim")
@@ -58,11 +72,11 @@ class LockstepConfig:
     sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
     until: float | None = None  # initial time budget [s]; None runs freely
     pace: float = 0.0  # simulated seconds per wall second at most; 0: as fast as possible
-    batch: int = 10  # physics steps between looks at the inbox
+    frame: float = 0.020  # feedback goes out once per frame of simulated time [s]
     start: Pose | None = None
 
 
-class LockstepDrives:
+class LockstepDrives(PlantDrives):
     """The plant behind six drives on the simulated clock (see the module docstring)."""
 
     def __init__(
@@ -73,13 +87,11 @@ class LockstepDrives:
         config: LockstepConfig | None = None,
         plant_config: PlantConfig | None = None,
     ) -> None:
-        self.robot, self.cfg = robot, config or LockstepConfig()
-        base = plant_config or PlantConfig()
+        self.cfg = config or LockstepConfig()
         # The drives never step past their setpoints here, so the plant's own watchdog
         # cannot trip on a gap; it stays for the overload protection only.
-        self.plant = MujocoPlant(robot, PlantConfig(**{**base.__dict__, "watchdog_timeout": 1e9}))
-        self.plant.reset(self.cfg.start or robot.home, t0=0.0)
-        self.keys = keys(robot_id)
+        super().__init__(robot, robot_id, plant_config, watchdog_timeout=1e9,
+                         start=self.cfg.start, t0=0.0)  # fmt: skip
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
@@ -87,7 +99,8 @@ class LockstepDrives:
         self._heard_service: float | None = None  # wall time; None: no service yet
         self._hash = hashlib.sha256()
         self.steps = 0
-        self.rejected = 0
+        self._origin = 0.0  # where this world's time began [s] (a reset moves it on)
+        self._start = self.cfg.start or robot.home
         self._last_msg: dict[str, Any] = {}
         block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
         self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
@@ -96,6 +109,7 @@ class LockstepDrives:
             session.declare_subscriber(self.keys["cmd"], self._on_cmd),
             session.declare_subscriber(self.keys["alive"], self._on_alive),
             session.declare_queryable(self.keys["sim_run"], self._on_run),
+            session.declare_queryable(self.keys["sim_reset"], self._on_reset),
         ]
         self._thread = threading.Thread(target=self._run, name="prrs-sim", daemon=True)
 
@@ -126,42 +140,20 @@ class LockstepDrives:
         try:
             batch, brake = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
-            self.rejected += 1
-            log.warning("malformed setpoints ignored: %s", exc)
+            self.malformed(exc)
             return
         with self._cond:
             self._heard_service = time.monotonic()
+            if len(batch.t) and batch.t[-1] < self._origin:
+                return  # sent for the world before a reset, and come late: not for this one
             if len(batch.t):
                 self._covered = max(self._covered, float(batch.t[-1]) + self.cfg.period)
-            self._play(batch, brake)
+            if self.accepts(batch, brake):
+                self.play(batch)
             self._cond.notify_all()
 
-    def _play(self, batch: DriveSamples, brake: bool) -> None:
-        plant = self.plant
-        if brake:  # the service's fault stop has ended: stand on the brakes
-            if not plant.braked:
-                plant.brake("commanded by the service after its fault stop")
-                log.info("drives on their brakes at t = %.3f, as commanded", plant.now)
-            return
-        if plant.braked:
-            still = len(batch.t) > 0 and np.abs(batch.qd).max() == 0.0
-            if not still or np.abs(batch.q[0] - plant.measure().q).max() > REENABLE_TOLERANCE:
-                return  # a braked drive ignores motion until told to hold where it is
-            pose = plant.pose()
-            plant.reset((pose[0], pose[1]), t0=plant.now)
-            log.info("drives re-enabled at t = %.3f", plant.now)
-        try:
-            plant.command(batch)
-        except PrrsError as exc:
-            self.rejected += 1
-            log.warning("setpoints refused: %s", exc)
-
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        try:
-            who = json.loads(sample.payload.to_bytes()).get("who")
-        except (ValueError, AttributeError, RecursionError):
-            return
-        if who == "service":
+        if alive_who(sample.payload.to_bytes()) == "service":
             with self._cond:
                 self._heard_service = time.monotonic()
 
@@ -170,7 +162,7 @@ class LockstepDrives:
         changes nothing; every reply reports where the drives are."""
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
-            body = decode_json(raw) if raw.strip() else {}
+            body = decode_body(raw)
             if not isinstance(body, dict) or set(body) - {"until", "wait"}:
                 raise InvalidRequestError(
                     'expected {"until": T | null, "wait": bool} (all optional)', field="body"
@@ -198,7 +190,10 @@ class LockstepDrives:
                 # Not on zenoh's thread: it also delivers the setpoints time waits for.
                 threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
                 return
-        query.reply(self.keys["sim_run"], encode_reply(reply))
+        # Leaving the block finalizes the query, so the asker's get returns now: left to
+        # the garbage collector (an error's traceback holds this frame), it took 10 s.
+        with query:
+            query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _reply_at_budget(self, query: zenoh.Query) -> None:
         """Reply once time has reached the budget (or after 60 s of wall time)."""
@@ -212,12 +207,49 @@ class LockstepDrives:
         with query:
             query.reply(self.keys["sim_run"], encode_reply(reply))
 
+    def _on_reset(self, query: zenoh.Query) -> None:
+        """``{}``: a new world at the next whole second (see the module docstring); the
+        reply is the report of the new world."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            if decode_body(raw) != {}:
+                raise InvalidRequestError("expected {} (sim/reset takes no settings)",
+                                          field="body")  # fmt: skip
+            with self._cond:
+                reply = self.new_world()
+        except PrrsError as exc:
+            reply = error_reply(exc)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/reset query failed")
+            reply = internal_error_reply(exc)
+        with query:
+            query.reply(self.keys["sim_reset"], encode_reply(reply))
+
+    def new_world(self) -> dict[str, Any]:
+        """Start the world over (under the lock; the module docstring says how) and
+        publish its first feedback; returns the report. Time goes on: the budget a runner
+        gave stays, so nothing moves until it raises it past the new origin."""
+        plant = self.plant
+        self._origin = math.floor(plant.now + 1e-9) + 1.0
+        plant.reset(self._start, t0=self._origin)
+        self._covered = -math.inf
+        self._hash = hashlib.sha256()
+        self.steps = 0
+        m = plant.measure()
+        p, R = plant.pose()
+        self._publish(np.array([m.t]), m.q[None], m.qd[None], p[None], R[None],
+                      world_reset=True)  # fmt: skip
+        log.info("a new world at t = %.3f", plant.now)
+        self._cond.notify_all()
+        return self._report()
+
     def _report(self) -> dict[str, Any]:
         p, R = self.plant.pose()
         return {
             "ok": True,
             "clock": "sim",
             "t": self.plant.now,
+            "origin": self._origin,
             "until": None if math.isinf(self._until) else self._until,
             "steps": self.steps,
             "feedback_sha256": self._hash.hexdigest(),
@@ -229,43 +261,68 @@ class LockstepDrives:
 
     # ---- time ------------------------------------------------------------------------
 
-    def _steps_allowed(self) -> int:
-        """Whole steps the setpoints and the budget allow from now (under the lock)."""
+    def _frame_end(self) -> float:
+        """Where the next frame ends (under the lock): the next point of the frame grid or
+        the budget, whichever comes first."""
         dt, now = self.cfg.period, self.plant.now
-        limit = min(self._covered, self._until)
-        if self.plant.braked:  # a braked drive holds on its brake; time is the budget's
-            limit = min(max(self._covered, now), self._until)
-        if not limit > now:  # also nothing received yet (−inf)
-            return 0
-        return math.floor((limit - now) / dt + 1e-6)
+        per_frame = max(1, round(self.cfg.frame / dt))
+        k = round(now / dt)  # the step now is, on the 1 ms grid from 0
+        return min((k // per_frame + 1) * per_frame * dt, self._until)
 
-    def _publish(
-        self, t: float, q: np.ndarray, qd: np.ndarray, p: np.ndarray, R: np.ndarray
-    ) -> None:
-        self._hash.update(np.concatenate([[t], q, qd]).astype(np.float64).tobytes())
-        msg = {
-            "t": t,
-            "q": q.tolist(),
-            "qd": qd.tolist(),
+    def _frame_steps(self) -> int:
+        """The steps of the next frame when all of it may run now, else 0 (under the lock):
+        only once the setpoints cover all of it (a braked drive holds on its brake: time
+        is the budget's alone)."""
+        dt, now = self.cfg.period, self.plant.now
+        end = self._frame_end()
+        n = math.floor((end - now) / dt + 1e-6) if end > now else 0
+        if n == 0 or (not self.plant.braked and self._waiting_for_setpoints()):
+            return 0
+        return n
+
+    def _waiting_for_setpoints(self) -> bool:
+        """Whether the budget would let the next frame run but the setpoints do not yet
+        cover it (under the lock; also before any setpoint came)."""
+        end = self._frame_end()
+        return end > self.plant.now + 0.5 * self.cfg.period and self._covered < end - 1e-9
+
+    def _publish(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray, p: np.ndarray,
+                 R: np.ndarray, *, world_reset: bool = False) -> None:  # fmt: skip
+        """One frame: the samples t (n,), q, q̇ (n, 6) and the true pose p (n, 3), R (n, 3,
+        3), oldest first; each folded into the hash. ``world_reset``: the first feedback
+        of a new world (said once: its repeats do not say it)."""
+        self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
+        last = {
+            "t": float(t[-1]),
+            "q": q[-1].tolist(),
+            "qd": qd[-1].tolist(),
             "braked": self.plant.braked,
             "clock": "sim",
-            "true_position": p.tolist(),
-            "true_rotation": R.ravel().tolist(),
+            "true_position": p[-1].tolist(),
+            "true_rotation": R[-1].ravel().tolist(),
         }
-        self._last_msg = msg
-        self._pub.put(encode_measured(msg, q, qd))
+        frame = {
+            "t": t.tolist(),
+            "q": q.tolist(),
+            "qd": qd.tolist(),
+            "true_position": p.tolist(),
+            "true_rotation": R.reshape(-1, 9).tolist(),
+        }
+        self._last_msg = last
+        marks = {"world_reset": True} if world_reset else {}
+        self._pub.put(encode_measured({**last, **marks, "frame": frame}, q, qd))
 
     def _run(self) -> None:
         plant, dt = self.plant, self.cfg.period
         with self._cond:
             m = plant.measure()
             p, R = plant.pose()
-            self._publish(m.t, m.q, m.qd, p, R)  # the first feedback, at t = 0
+            self._publish(np.array([m.t]), m.q[None], m.qd[None], p[None], R[None])  # t = 0
         wall0, sim0 = time.monotonic(), plant.now
         last_alive = time.monotonic()
         while not self._stop.is_set():
             with self._cond:
-                n = min(self._steps_allowed(), self.cfg.batch)
+                n = self._frame_steps()
                 if n == 0:
                     waited = self._cond.wait(ALIVE_PERIOD)
                     if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
@@ -277,14 +334,18 @@ class LockstepDrives:
                 trace = plant.advance(plant.now + n * dt, loop_errors=False)
                 plant.clear_history()
                 self.steps += n
-                # Row j of the trace is the state at the start of step j; row 0 was
-                # published already as the state the previous batch ended in.
-                for j in range(1, n):
-                    self._publish(float(trace.t[j]), trace.q[j], trace.qd[j],
-                                  trace.position[j], trace.rotation[j])  # fmt: skip
+                # Row j of the trace is the state at the start of step j; row 0 went out
+                # already, as the state the previous frame ended in: this frame is rows
+                # 1..n−1 and the measurement now.
                 m = plant.measure()
                 p, R = plant.pose()
-                self._publish(m.t, m.q, m.qd, p, R)
+                self._publish(
+                    np.append(trace.t[1:n], m.t),
+                    np.vstack([trace.q[1:n], m.q[None]]),
+                    np.vstack([trace.qd[1:n], m.qd[None]]),
+                    np.vstack([trace.position[1:n], p[None]]),
+                    np.concatenate([trace.rotation[1:n], R[None]]),
+                )
                 self._cond.notify_all()  # for a runner waiting for its budget
                 if plant.braked and not was_braked:
                     log.warning("drives braked at t = %.3f: %s", plant.now, plant.brake_reason)
@@ -299,7 +360,7 @@ class LockstepDrives:
         (one that never was has not died: the service may still be starting)."""
         if self._heard_service is None:  # no service yet: nothing has died
             return self._repeat()
-        waiting_for_service = self._covered < min(self._until, self.plant.now + self.cfg.period)
+        waiting_for_service = self._waiting_for_setpoints()
         silent = time.monotonic() - self._heard_service
         if waiting_for_service and silent > self.cfg.sim_timeout and not self.plant.braked:
             self.plant.brake(f"no setpoint and no sign of the service for {silent:.1f} s")
