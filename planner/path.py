@@ -49,7 +49,14 @@ from control.robot import Robot
 from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner import fused
 from planner.limits import slider_jerk
-from planner.retime import QPStats, SpeedProfile, jerk_limited, planning_factors, tighten
+from planner.retime import (
+    QPStats,
+    SpeedProfile,
+    jerk_limited,
+    planning_factors,
+    slowing,
+    tighten,
+)
 from planner.toppra_profile import PathDerivatives, ToppraProfile, limit_bounds, toppra_profile
 from planner.trajectory import Trajectory, build_trajectory
 
@@ -315,7 +322,9 @@ _PACKING = (np.r_[0:12, 36:42], np.r_[6:18, 39:45], np.r_[12:36, 42:45])
 
 class TermTable:
     """Slider and angular path derivatives and force coefficients on a grid along the path,
-    interpolated in between (the translational ones come exactly from the spline at any s).
+    interpolated in between (the translational ones come exactly from the spline at any s),
+    with the slopes of the linearly interpolated ones (``q4``, ``dfu``, ``dfx``, ``df0``,
+    ``w4`` of :class:`PathDerivatives`).
 
     The grid is uniform on each segment (~``points`` in all, at least 6 per segment, both
     ends, the right end taken just inside so that q''' keeps its one-sided value where the
@@ -353,10 +362,11 @@ class TermTable:
         s = np.clip(np.asarray(s, dtype=float), 0.0, path.length)
         p1, p2, p3 = (path.spline(s, nu)[:, :3] for nu in (1, 2, 3))
         if fused.available():
-            y = fused.table_at(s, path.knots, self.n, self.offset, self._packed, *_PACKING)
+            y, g = fused.table_at(s, path.knots, self.n, self.offset, self._packed, *_PACKING)
             return PathDerivatives(
                 y[:, 0:6], y[:, 6:12], y[:, 12:18], y[:, 18:24], y[:, 24:30], y[:, 30:36],
                 p1, p2, p3, y[:, 36:39], y[:, 39:42], y[:, 42:45],
+                g[:, 0:6], g[:, 6:12], g[:, 12:18], g[:, 18:24], g[:, 24:27],
             )  # fmt: skip
         seg, frac = path.segment_at(s)
         pos = frac * self.n[seg]
@@ -370,6 +380,10 @@ class TermTable:
 
         def lerp(y: Array) -> Array:
             out: Array = y[i0] + t * (y[i1] - y[i0])
+            return out
+
+        def slope(y: Array) -> Array:
+            out: Array = (y[i1] - y[i0]) / step
             return out
 
         def hermite(y: Array, dy: Array) -> Array:
@@ -395,6 +409,11 @@ class TermTable:
             w1=hermite(w1, w2),
             w2=hermite(w2, w3),
             w3=lerp(w3),
+            q4=slope(T.q3),
+            dfu=slope(T.force_u),
+            dfx=slope(T.force_x),
+            df0=slope(T.force_0),
+            w4=slope(w3),
         )
 
 
@@ -494,7 +513,12 @@ def plan_path_detailed(
             return PathPlan(traj, path, prof, top)
         if rounds == _MAX_TIGHTEN:
             break
-        tighten(f, {k: rep.ratios[k] for k in bad})
+        over = {k: rep.ratios[k] for k in bad}
+        lam = slowing(over)
+        if lam is not None:  # an overshoot a time scaling mends: no QP for it
+            prof = prof.slowed(lam, dt)
+            continue
+        tighten(f, over)
         prof = jerk_limited(table.at, top, path.knots, b, f, ramp, dt, stats, start=prof)
     raise LimitViolationError(
         f"could not keep the limits {bad} on every sample after {_MAX_TIGHTEN} tightening "
@@ -519,7 +543,9 @@ def plan_path(
     time-optimal profile without jerk limits (``info["toppra_duration"]``), the SQP of
     :mod:`planner.retime` the jerk-limited one, and every sample of the result keeps every
     slider and platform limit (``traj.limits.ok``); where sampling between the QP's nodes
-    shows an overshoot, the bound is tightened by it and the QP re-solved.
+    shows an overshoot, the profile is slowed by the time scaling that mends it (speeds,
+    accelerations and jerks scale as λ, λ², λ³), or, for a force, whose static part does
+    not scale, the bound is tightened by it and the QP re-solved.
 
     Parameters
     ----------

@@ -10,21 +10,35 @@
    constant on each interval, and the duration T: the integration is exactly linear and
    independent of T, and ṡ = σ/T, s̈ = α/T², s⃛ = α'/T³. Every limited quantity y obeys
    ÿ = y' s̈ + y'' ṡ² and y⃛ = y' s⃛ + 3 y'' ṡ s̈ + y''' ṡ³ (see :mod:`planner.path`). Each
-   constraint, written in physical units, is linearized at the reference in (σ, α, T),
-   its path coefficients taken at the reference's s and a norm |w| ≤ B as
-   ŵ_ref · w ∈ [−B, B]; all of it is exact at the reference, so a fixed point meets the
-   true constraints at its points. Speeds are exactly linear: σ ≤ cap·T. The objective
+   constraint, written in physical units, is linearized at the reference in (s, σ, α, T),
+   its path coefficients and their path derivatives taken at the reference's s (the
+   profile's points move along the path from one QP to the next, and the coefficients
+   with them) and a norm |w| ≤ B as ŵ_ref · w ∈ [−B, B]; all of it is exact at the
+   reference, so a fixed point meets the true constraints at its points. Speeds are
+   exactly linear: σ ≤ cap·T. The objective
    minimizes T plus a proximal term on the shape; a trust region accepts or rejects the
    steps (:func:`_sqp`). Every iterate also gives a feasible profile at once: its own
    shape, slowed by the time scaling that makes its true constraints hold at the points
-   (:func:`_fitted`). The SQP stops when that fitted duration falls by less than
-   ``_GAIN`` in a step (each step costs one QP; the last per mille of duration cost the
-   old fixed point most of its QPs), or at its fixed point, whichever comes first. The
+   (:func:`_fitted`). The SQP stops on the optimality gap: toppra's time-optimal
+   duration T* without jerk limits is a lower bound, so a fitted duration T_f within
+   ``_CLOSE`` of it leaves nothing worth a QP, and otherwise the SQP goes on while its
+   steps take at least ``_KAPPA`` of the gap T_f − T* off T_f (each step costs a QP: an
+   easy path stops after a few, a hard one works for as long as it gains), with more
+   patience while T_f is over the planner's target ``_TARGET`` past T*. It stops before
+   a QP whose own model promises less than that (what slowing the iterate to fit costs,
+   plus its last step in T), and after ``_STALL_QPS`` times the patience of QPs, rejected
+   ones too, that gained too little. It also stops at its fixed point, whichever comes
+   first. The
    constraints hold at the nodes, the interval midpoints and where the profile crosses a
    knot of the spline (x''' jumps there); the jerk, one-sided at a node, at both ends of
-   every interval as well, and from both sides of a knot.
+   every interval as well, and from both sides of a knot. A crossing's rows are
+   linearized at the knot, whose time moves with the profile (δτ = −δs/σ); a node carried
+   across a knot meets the other side's x''', which the linearization cannot see, so a
+   step rejected for it is retried with every crossing held in its interval.
 3. The duration is rounded up to a multiple of the sampling period (a slowing
-   time-scaling keeps every limit), and the jerk sequence is integrated exactly from
+   time-scaling keeps every limit; :meth:`SpeedProfile.slowed` is the same scaling for
+   an overshoot the samples find between the QP's points), and the jerk sequence is
+   integrated exactly from
    rest, corrected by the minimum-norm change that lands exactly at rest at s = S (a 3×3
    solve), so the boundary conditions hold to rounding whatever OSQP's tolerance.
 """
@@ -45,11 +59,12 @@ from planner.toppra_profile import PathDerivatives, TermsAt, ToppraProfile, spee
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
 
-_KEEP = 0.3  # a slider channel below this share of its bound everywhere is left out of the QP
+_KEEP = 0.6  # a slider channel below this share of its bound everywhere is left out of the QP
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
-_STEP = 0.02  # [s] target QP time step
-_NODES = (40, 100)  # fewest and most QP intervals
-_EPS_QP = 3e-4  # OSQP's tolerance (the rows are in units of their bound)
+_PER_RAMP = 3  # QP intervals per ramp time (the platform's acceleration over its jerk)
+_NODES = (24, 400)  # fewest and most QP intervals
+_EPS_QP = 6e-4  # OSQP's tolerance (the rows are in units of their bound)
+_CROSS_GAP = 2.0  # a knot crossing keeps this many OSQP tolerances from its interval's ends
 _MAX_ADMM = 1000  # per warm solve; four times that for a cold one
 _RHO = 0.1  # OSQP's first step size (adaptive after); fewer ADMM iterations here than 1.0
 _INEXACT = ("maximum iterations reached", "solved inaccurate")
@@ -63,10 +78,15 @@ _TOL_T = 2e-4  # the duration has settled when it moves less than this (relative
 _STALL = 1.01  # a settled SQP is accepted up to this ratio (the sampled check decides)
 _REJECT = 0.02  # a step whose worst constraint grows by more is rejected
 _MIN_TRUST = 1e-3
+_PIN_TRUST = 1.0  # the trust region's scaling on a first rejection (the crossings pinned)
 _STRETCH = 1.1  # slowing of a reference the QP finds no feasible neighbour of
 _MAX_STRETCH = 10
-_PATIENCE = 1  # SQP steps over which ...
-_GAIN = 5e-3  # ... the fitted duration must fall by this much (relative) to go on
+_NEAR = 5e-3  # an iterate this close to fitting (relative) may end the SQP
+_CLOSE = 0.03  # a fitted duration this close to toppra's (relative) ends it at once
+_KAPPA = 0.05  # else each step must take this share of the gap to toppra's off it ...
+_PATIENCE = (1, 3)  # ... over this many steps, within the target and over it
+_STALL_QPS = 3  # ... or over this many times as many QPs, rejected ones too
+_TARGET = 0.2  # the durations the planner is held to: at most this over toppra's
 
 
 def planning_factors(b: dict[str, float]) -> dict[str, float]:
@@ -80,6 +100,23 @@ def tighten(f: dict[str, float], overshoot: dict[str, float]) -> None:
     """Plan each named limit inside by its measured overshoot ratio (and the margin)."""
     for name, ratio in overshoot.items():
         f[name] *= (1.0 - _MARGIN) / ratio
+
+
+#: How each kind of limit scales with a time scaling s(λt): speeds as λ, accelerations as
+#: λ², jerks as λ³ (forces have a static part that does not: they have no entry).
+_ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
+
+
+def slowing(overshoot: dict[str, float]) -> float | None:
+    """The time-scaling factor λ < 1 that brings every named limit its measured overshoot
+    ratio (and the margin) back inside, or None where one is a force."""
+    lam = 1.0
+    for name, ratio in overshoot.items():
+        order = _ORDER.get(name.rsplit("_", 1)[-1])
+        if order is None:
+            return None
+        lam = min(lam, ((1.0 - _MARGIN) / ratio) ** (1.0 / order))
+    return lam
 
 
 # ---- 2. the jerk-limited profile -----------------------------------------------------
@@ -112,6 +149,16 @@ class SpeedProfile:
         sd = np.concatenate([[0.0], np.cumsum(h * sdd[:-1] + h**2 / 2 * j)])
         s = np.concatenate([[0.0], np.cumsum(h * sd[:-1] + h**2 / 2 * sdd[:-1] + h**3 / 6 * j)])
         return cls(h, j, s, sd, sdd)
+
+    def slowed(self, lam: float, dt: float) -> SpeedProfile:
+        """The time scaling s(λ' t), λ' ≤ ``lam`` the nearest that keeps the duration a
+        multiple of ``dt``: the same nodes, ṡ × λ', s̈ × λ'², s⃛ × λ'³, exactly from rest
+        to rest (every speed, acceleration and jerk along the path scales alike)."""
+        T = float(np.ceil(self.duration / lam / dt - 1e-9)) * dt
+        k = self.duration / T
+        return SpeedProfile(
+            T / len(self.jerk), self.jerk * k**3, self.s, self.sd * k, self.sdd * k**2
+        )
 
     def times_at(self, targets: Array) -> Array:
         """Times at which s(t) reaches each of the path positions ``targets`` (exactly 0 and
@@ -149,14 +196,16 @@ def _unit(v: Array, *fallbacks: Array) -> Array:
 
 
 def _projections(
-    y1: Array, y2: Array, y3: Array, c1: Array, c2: Array, c3: Array
-) -> tuple[Array, Array, Array]:
-    """e · y1, e · y2, e · y3 (M, 1) with e the unit vector of w = c1 y1 + c2 y2 + c3 y3
-    (y (M, 3), c (M,)): a norm bound |w| ≤ B linearized at the reference as e · w ≤ B."""
+    y1: Array, y2: Array, y3: Array, y4: Array, c1: Array, c2: Array, c3: Array
+) -> tuple[Array, Array, Array, Array]:
+    """e · y1, e · y2, e · y3, e · y4 (M, 1) with e the unit vector of w = c1 y1 + c2 y2 +
+    c3 y3 (y (M, 3), c (M,)): a norm bound |w| ≤ B linearized at the reference as
+    e · w ≤ B; y4 is the path derivative of y3 (so e · y2, e · y3, e · y4 are those of the
+    projections, e held)."""
     if fused.available():  # the same, compiled
-        return fused.projected(y1, y2, y3, c1, c2, c3)
+        return fused.projected(y1, y2, y3, y4, c1, c2, c3)
     e = _unit(c1[:, None] * y1 + c2[:, None] * y2 + c3[:, None] * y3, y1, y2)
-    return _dot(e, y1), _dot(e, y2), _dot(e, y3)
+    return _dot(e, y1), _dot(e, y2), _dot(e, y3), _dot(e, y4)
 
 
 def _dot(e: Array, y: Array) -> Array:
@@ -202,6 +251,10 @@ class _Linearized:
     acc: tuple[Array, Array, Array]  # (P, 14) each, already divided by the bound
     jerk_pts: _Points
     jerk: tuple[Array, Array, Array]  # (Q, 8)
+    dacc: tuple[Array, Array, Array]  # d/ds of acc; zero at the knots, whose s is fixed
+    djerk: tuple[Array, Array, Array]  # d/ds of jerk, likewise
+    crossed: Index  # (W − 2,) the interval in which the reference crosses each inner knot
+    knots: Array  # (W − 2,) the inner knots
 
     def ratios(self, T: float) -> tuple[float, Array, Array]:
         """Speed, acceleration-channel and jerk-channel ratios of the reference itself, its
@@ -267,23 +320,33 @@ def _linearize(
     cap = speed_cap(dc, caps)
 
     v, a = acc_pts.v, acc_pts.a
-    zero, none = np.zeros_like(da.p1), np.zeros_like(v)
-    ep1, ep2, _ = _projections(da.p1, da.p2, zero, a, v**2, none)
-    ew1, ew2, _ = _projections(da.w1, da.w2, zero, a, v**2, none)
+    none = np.zeros_like(v)
+    ep1, ep2, ep3, _ = _projections(da.p1, da.p2, da.p3, da.p3, a, v**2, none)
+    ew1, ew2, ew3, _ = _projections(da.w1, da.w2, da.w3, da.w3, a, v**2, none)
     ab = np.array(
         [b["slider_acceleration"] * f["slider_acceleration"]] * 6
         + [b["slider_force"] * f["slider_force"]] * 6
         + [b["platform_acceleration"] * f["platform_acceleration"],
            b["platform_angular_acceleration"] * f["platform_angular_acceleration"]]
     )  # fmt: skip
+    zero2 = np.zeros((len(v), 2))
     acc = (
         np.concatenate([da.q1, da.fu, ep1, ew1], axis=1) / ab,
         np.concatenate([da.q2, da.fx, ep2, ew2], axis=1) / ab,
-        np.concatenate([np.zeros_like(da.q1), da.f0, np.zeros((len(v), 2))], axis=1) / ab,
+        np.concatenate([np.zeros_like(da.q1), da.f0, zero2], axis=1) / ab,
+    )
+    # Their path derivatives: q1' = q2, q2' = q3, p1' = p2, …, and the table's slopes.
+    assert da.dfu is not None and da.dfx is not None and da.df0 is not None
+    assert dj.q4 is not None and dj.w4 is not None
+    moves = (np.arange(len(v)) < 2 * K + 1)[:, None]  # not the knots
+    dacc = (
+        moves * np.concatenate([da.q2, da.dfu, ep2, ew2], axis=1) / ab,
+        moves * np.concatenate([da.q3, da.dfx, ep3, ew3], axis=1) / ab,
+        moves * np.concatenate([np.zeros_like(da.q1), da.df0, zero2], axis=1) / ab,
     )
     v, a, j = jerk_pts.v, jerk_pts.a, jerk_pts.j
-    gp1, gp2, gp3 = _projections(dj.p1, dj.p2, dj.p3, j, 3 * v * a, v**3)
-    gw1, gw2, gw3 = _projections(dj.w1, dj.w2, dj.w3, j, 3 * v * a, v**3)
+    gp1, gp2, gp3, _ = _projections(dj.p1, dj.p2, dj.p3, dj.p3, j, 3 * v * a, v**3)
+    gw1, gw2, gw3, gw4 = _projections(dj.w1, dj.w2, dj.w3, dj.w4, j, 3 * v * a, v**3)
     jb = np.array(
         [b["slider_jerk"] * f["slider_jerk"]] * 6
         + [b["platform_jerk"] * f["platform_jerk"],
@@ -294,10 +357,20 @@ def _linearize(
         np.concatenate([dj.q2, gp2, gw2], axis=1) / jb,
         np.concatenate([dj.q3, gp3, gw3], axis=1) / jb,
     )
-    return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk)
+    moves = (np.arange(len(v)) < nj)[:, None]
+    djerk = (
+        moves * np.concatenate([dj.q2, gp2, gw2], axis=1) / jb,
+        moves * np.concatenate([dj.q3, gp3, gw3], axis=1) / jb,
+        # The position's fourth path derivative vanishes on the cubic spline.
+        moves * np.concatenate([dj.q4, np.zeros_like(gp3), gw4], axis=1) / jb,
+    )
+    return _Linearized(cap_pts, cap, acc_pts, acc, jerk_pts, jerk, dacc, djerk, kc, knots[1:-1])
 
 
-_FIELDS = ("q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3")
+_FIELDS = (
+    "q1", "q2", "q3", "fu", "fx", "f0", "p1", "p2", "p3", "w1", "w2", "w3",
+    "q4", "dfu", "dfx", "df0", "w4",
+)  # fmt: skip
 
 
 def _crossings(nodes: tuple[Array, Array, Array], h: float, targets: Array) -> Array:
@@ -368,25 +441,36 @@ class TimeQP:
         self.colmap = np.cumsum(~self.fixed) - 1
         self.active_a = np.zeros(14, dtype=bool)
         self.active_j = np.zeros(8, dtype=bool)
+        self.pinned = False  # whether the knot crossings keep their intervals
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
+        self._kept: Index = np.zeros(0, dtype=np.intp)
+        self._shape: bytes = b""
+        self._y: Array | None = None
+        self._rho = _RHO
         self.iterations = self.setups = self.solves = 0
 
     def _point_rows(
-        self, p: _Points, c_v: Array, c_a: Array, c_j: Array, c_t: Array
+        self, p: _Points, c_s: Array, c_v: Array, c_a: Array, c_j: Array, c_t: Array
     ) -> tuple[Index, Array]:
-        """Columns and values of rows c_v σ(p) + c_a α(p) + c_j α'(p) + c_t T, c per row
-        (``len(c) = n × len(p.k)``: n channels at every point)."""
+        """Columns and values of rows c_s s(p) + c_v σ(p) + c_a α(p) + c_j α'(p) + c_t T, c
+        per row (``len(c) = n × len(p.k)``: n channels at every point); s(p) = s_k + τ σ_k
+        + (τ²/2 − τ³/6Δ) α_k + (τ³/6Δ) α_k+1."""
         K1, d = self.K + 1, 1.0 / self.K
-        al, be, w = p.tau - p.tau**2 / (2 * d), p.tau**2 / (2 * d), p.tau / d
+        tau = p.tau
+        al, be, w = tau - tau**2 / (2 * d), tau**2 / (2 * d), tau / d
+        ga, gb = tau**2 / 2 - tau**3 / (6 * d), tau**3 / (6 * d)
         n = len(c_v) // len(p.k)
-        al, be, w = (np.tile(x, n) for x in (al, be, w))
+        tau, al, be, w, ga, gb = (np.tile(x, n) for x in (tau, al, be, w, ga, gb))
         kk = np.tile(p.k, n)
-        cols: Index = np.stack([K1 + kk, 2 * K1 + kk, 2 * K1 + kk + 1, np.full_like(kk, 3 * K1)], 1)
+        cols: Index = np.stack(
+            [kk, K1 + kk, 2 * K1 + kk, 2 * K1 + kk + 1, np.full_like(kk, 3 * K1)], 1
+        )
         vals = np.stack([
-            c_v * self.V,
-            (c_v * al + c_a * (1 - w) - c_j / d) * self.Acc,
-            (c_v * be + c_a * w + c_j / d) * self.Acc,
+            c_s * self.S,
+            (c_v + c_s * tau) * self.V,
+            (c_v * al + c_a * (1 - w) - c_j / d + c_s * ga) * self.Acc,
+            (c_v * be + c_a * w + c_j / d + c_s * gb) * self.Acc,
             c_t * self.Tsc,
         ], 1)  # fmt: skip
         return cols.ravel(), vals.ravel()
@@ -442,37 +526,65 @@ class TimeQP:
                             np.full(K1, np.inf), [T_r * (1 + dT_up) / Tsc]]),
             1,
         )  # fmt: skip
+        # With ``pinned``, each knot stays in the interval the reference crosses it in:
+        # x''' jumps at a knot, so a node or an interval end carried across it meets the
+        # other side's coefficients, which no linearization at the reference sees. The
+        # nodes keep a little more than OSQP's tolerance from the knot (as far as the trust
+        # region lets them move), else the solver could still tip one across. Unpinned,
+        # the rows are void (the same sparsity either way) and the crossings move freely.
+        kc, sk = lin.crossed, lin.knots / S
+        gap = _CROSS_GAP * _EPS_QP
+        free_ = np.full(len(kc), np.inf)
+        below = np.maximum(sk - gap, s_r[kc] / S - ds)  # as far as the trust region lets
+        above = np.minimum(sk + gap, s_r[kc + 1] / S + ds)
+        block(kc, np.ones(len(kc)), -free_, below if self.pinned else free_, 1)
+        block(kc + 1, np.ones(len(kc)), above if self.pinned else -free_, free_, 1)
         # Speeds: σ(p) ≤ cap T, exactly linear; σ ≥ 0 inside the intervals too.
         # Where no speed moves (a cusp of the path) the cap is unbounded: that row is void.
         cp = lin.cap_pts
         zero = np.zeros(len(cp.k))
         bounded = lin.cap < 100.0 * V / T_r
         cap = np.where(bounded, lin.cap, 0.0)
-        c, v = self._point_rows(cp, np.ones(len(cp.k)), zero, zero, -cap)
-        block(c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), 4)
+        c, v = self._point_rows(cp, zero, np.ones(len(cp.k)), zero, zero, -cap)
+        block(c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), 5)
         mid = _Points.of(k, np.full(K, d / 2), ref, d)
-        c, v = self._point_rows(mid, one, 0 * one, 0 * one, 0 * one)
-        block(c, v, np.zeros(K), np.full(K, np.inf), 4)
-        # Accelerations g = (y1 α + y2 σ²)/T² + y0 ∈ [−lim, lim], linearized at the reference.
+        c, v = self._point_rows(mid, 0 * one, one, 0 * one, 0 * one, 0 * one)
+        block(c, v, np.zeros(K), np.full(K, np.inf), 5)
+        # Accelerations g = (y1 α + y2 σ²)/T² + y0 ∈ [−lim, lim], linearized at the reference
+        # in (s, σ, α, T).
         pa = lin.acc_pts
         y1, y2, y0 = (x[:, ma].T.ravel() for x in lin.acc)
-        sv, sa = np.tile(pa.v, len(ma)), np.tile(pa.a, len(ma))
+        e1, e2, e0 = (x[:, ma].T.ravel() for x in lin.dacc)
+        sv, sa, ss = (np.tile(x, len(ma)) for x in (pa.v, pa.a, pa.s))
         g_dyn = (y1 * sa + y2 * sv**2) / T_r**2
         c_a, c_v, c_t = y1 / T_r**2, 2 * y2 * sv / T_r**2, -2 * g_dyn / T_r
-        c, v = self._point_rows(pa, c_v, c_a, 0 * c_a, c_t)
-        base = c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
+        c_s = (e1 * sa + e2 * sv**2) / T_r**2 + e0
+        # Where the profile crosses a knot the point stays at the knot and its time moves:
+        # a change δs of the profile at the reference's time reaches the knot δτ = −δs/σ
+        # earlier, and the row moves with ∂g/∂τ (σ' = α, α' constant on the interval).
+        at_knot = np.tile(np.arange(len(pa.k)) >= 2 * K + 1, len(ma))
+        sj = np.tile(pa.j, len(ma))
+        dg = (y1 * sj + 2 * y2 * sv * sa) / T_r**2
+        c_s = np.where(at_knot, -dg / np.maximum(sv, 1e-12), c_s)
+        c, v = self._point_rows(pa, c_s, c_v, c_a, 0 * c_a, c_t)
+        base = c_s * ss + c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
         lim = np.maximum(1.0, np.abs(y0))  # gravity alone may sit at the bound
-        block(c, v, base - lim, base + lim, 4)
+        block(c, v, base - lim, base + lim, 5)
         # Jerks g = (y1 α' + 3 y2 σ α + y3 σ³)/T³ ∈ [−1, 1], linearized likewise.
         pj = lin.jerk_pts
         z1, z2, z3 = (x[:, mj].T.ravel() for x in lin.jerk)
-        sv, sa, sj = (np.tile(x, len(mj)) for x in (pj.v, pj.a, pj.j))
+        e1, e2, e3 = (x[:, mj].T.ravel() for x in lin.djerk)
+        sv, sa, sj, ss = (np.tile(x, len(mj)) for x in (pj.v, pj.a, pj.j, pj.s))
         g = (z1 * sj + 3 * z2 * sv * sa + z3 * sv**3) / T_r**3
         c_j, c_a = z1 / T_r**3, 3 * z2 * sv / T_r**3
         c_v, c_t = (3 * z2 * sa + 3 * z3 * sv**2) / T_r**3, -3 * g / T_r
-        c, v = self._point_rows(pj, c_v, c_a, c_j, c_t)
-        base = c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
-        block(c, v, base - 1.0, base + 1.0, 4)
+        c_s = (e1 * sj + 3 * e2 * sv * sa + e3 * sv**3) / T_r**3
+        at_knot = np.tile(np.arange(len(pj.k)) >= 3 * K, len(mj))
+        dg = (3 * z2 * (sa**2 + sv * sj) + 3 * z3 * sv**2 * sa) / T_r**3
+        c_s = np.where(at_knot, -dg / np.maximum(sv, 1e-12), c_s)
+        c, v = self._point_rows(pj, c_s, c_v, c_a, c_j, c_t)
+        base = c_s * ss + c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
+        block(c, v, base - 1.0, base + 1.0, 5)
 
         starts = np.concatenate([[0], np.cumsum([r for r, _ in per])])
         rows = np.concatenate(
@@ -481,8 +593,16 @@ class TimeQP:
         cols_a, vals_a = np.concatenate(cols), np.concatenate(vals)
         l_all, u_all = np.concatenate(lo), np.concatenate(hi)
         free = ~self.fixed[cols_a]
-        const = np.bincount(
-            rows[~free], vals_a[~free] * self.x_fixed[cols_a[~free]], minlength=len(l_all)
+        # The positions are solved for as steps from the reference's, s_k − s_ref,k: the
+        # rows' parts in s are large constants that would otherwise loosen OSQP's relative
+        # tolerance on every row; σ, α and T stay absolute (warm starts carry over).
+        z_full = np.concatenate([s_r / S, v_r / V, a_r / Acc, [T_r / Tsc]])
+        z_s = np.where(np.arange(self.n) < K1, z_full, 0.0)
+        const = np.bincount(rows, vals_a * z_s[cols_a], minlength=len(l_all))
+        const += np.bincount(
+            rows[~free],
+            vals_a[~free] * (self.x_fixed - z_s)[cols_a[~free]],
+            minlength=len(l_all),
         )
         key = b"".join(x.tobytes() for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k))
         new = key != self._key or self._solver is None
@@ -497,31 +617,45 @@ class TimeQP:
         l_ = (l_all - const)[self._kept]
         u_ = (u_all - const)[self._kept]
         Ax = vals_a[free][self._perm]
-        z_ref = np.concatenate([s_r / S, v_r / V, a_r / Acc, [T_r / Tsc]])[~self.fixed]
+        z_ref = (z_full - z_s)[~self.fixed]
         w = self._weights
         q = -w * z_ref
         q[-1] += 1.0  # minimize T
         solver = self._solver
+        # A new sparsity that only moved points between intervals (a knot crossing into
+        # the next one) keeps the rows in the same order: the last duals and step size
+        # still fit them, and the new workspace starts warm.
+        shape = b"".join(x.tobytes() for x in (self.active_a, self.active_j)) + bytes(
+            str(len(self._kept)), "ascii"
+        )
+        carried = new and self._y is not None and shape == self._shape
+        cold = new and not carried
         if new or solver is None:
             A.data = Ax
             solver = self._solver = osqp.OSQP(algebra="builtin")  # no search for others
             solver.setup(
                 sp.diags(w, format="csc"), q, A, l_, u_, verbose=False, eps_abs=_EPS_QP,
-                eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM, rho=_RHO,
-                adaptive_rho_interval=25, check_termination=5,
+                eps_rel=_EPS_QP, polishing=False, max_iter=_MAX_ADMM,
+                rho=self._rho if carried else _RHO, adaptive_rho_interval=25,
+                check_termination=5,
             )  # fmt: skip
-            solver.warm_start(x=z_ref)
-            self._key = key
+            if carried:
+                solver.warm_start(x=z_ref, y=self._y)
+            else:
+                solver.warm_start(x=z_ref)
+            self._key, self._shape = key, shape
             self.setups += 1
         else:
             solver.update(q=q, l=l_, u=u_, Ax=Ax)
-        # A cold start (a new sparsity) gets more ADMM iterations than a warm one.
-        solver.update_settings(max_iter=_MAX_ADMM * (4 if new else 1))
+            solver.warm_start(x=z_ref)  # the positions' steps start from 0 (duals kept)
+        # A cold start (new rows) gets more ADMM iterations than a warm one.
+        solver.update_settings(max_iter=_MAX_ADMM * (4 if cold else 1))
         res = solver.solve(raise_error=False)
+        self._y, self._rho = np.asarray(res.y, dtype=float), float(res.info.rho_estimate)
         self.iterations += int(res.info.iter)
         self.solves += 1
         x = self.x_fixed.copy()
-        x[~self.fixed] = np.asarray(res.x, dtype=float)
+        x[~self.fixed] = np.asarray(res.x, dtype=float) + z_s[~self.fixed]
         nodes = (x[:K1] * S, x[K1 : 2 * K1] * V, x[2 * K1 : 3 * K1] * Acc)
         return str(res.info.status), nodes, float(x[-1] * Tsc)
 
@@ -578,7 +712,15 @@ def jerk_limited(
     """
     length = float(knots[-1])
     T0 = top.duration + ramp if start is None else start.duration
-    K = int(np.clip(np.ceil(T0 / _STEP), _NODES[0], _NODES[1]))
+    # The profile's features last a ramp time or longer (an acceleration can change no
+    # faster): a few QP intervals per ramp resolve them, however long the motion. A
+    # tightening round keeps its start's grid: resampled onto another, the start's knot
+    # crossings and jerk steps would move off the balance the SQP found for them.
+    K = (
+        int(np.clip(np.ceil(_PER_RAMP * T0 / ramp), _NODES[0], _NODES[1]))
+        if start is None
+        else len(start.jerk)
+    )
     tau = np.arange(K + 1) / K
     s, v, a = top.fir(tau * T0, ramp) if start is None else start.nodes_at(tau * T0)
     nodes = (s, v * T0, a * T0**2)  # per unit of τ
@@ -588,7 +730,7 @@ def jerk_limited(
     # After a tightening the profile is nearly right: a small trust region keeps it there.
     trust: Trust = (0.2, 0.3, _T_TRUST) if start is None else (0.02, 0.03, 0.1 * _T_TRUST)
     try:
-        T, nodes = _sqp(qp, terms_at, knots, b, f, nodes, T0, trust, stats)
+        T, nodes = _sqp(qp, terms_at, knots, b, f, nodes, T0, trust, stats, top.duration)
     finally:
         stats.add(qp)
     T_out = max(dt, float(np.ceil(T / dt - 1e-9)) * dt)
@@ -635,11 +777,14 @@ def _sqp(
     T: float,
     trust0: Trust,
     stats: QPStats,
+    T_lb: float,
 ) -> tuple[float, tuple[Array, Array, Array]]:
     """Sequential QPs with a trust region (Nocedal & Wright, *Numerical Optimization*,
     §18.5): a step whose true constraints come out clearly worse than where it started is
     rejected and the region shrunk; an accepted one that overshoots shrinks it too, a good
-    one lets it grow back. Returns the duration and the normalized nodes."""
+    one lets it grow back. ``T_lb`` is toppra's duration, the lower bound the stop rule
+    measures the gap to (module docstring). Returns the duration and the normalized
+    nodes."""
     d = 1.0 / qp.K
     length = qp.S
     slack = 1.0 + 0.5 * _MARGIN
@@ -651,6 +796,15 @@ def _sqp(
     # The shortest iterate once slowed until it fits (_fitted), and how that went down.
     fit = (_fitted(lin, T), nodes)
     fits = [fit[0]]
+    tried = [fit[0]]  # the same after every QP, rejected ones too
+
+    def stalled() -> bool:
+        # Every QP costs alike, a rejected one too: however far the SQP's own iterate is
+        # from fitting, it stops once _STALL_QPS times the patience of QPs in a row took
+        # less than _KAPPA of the gap off the fitted duration (that iterate is returned).
+        gap = fit[0] - T_lb
+        n = _STALL_QPS * (_PATIENCE[0] if fit[0] <= (1.0 + _TARGET) * T_lb else _PATIENCE[1])
+        return len(tried) > n and tried[-1 - n] - tried[-1] < _KAPPA * gap
 
     def done() -> tuple[float, tuple[Array, Array, Array]]:
         if best is not None and best[0][0] == 0.0 and best[1] <= fit[0]:
@@ -703,24 +857,51 @@ def _sqp(
             abs(T_c - T) / T,
         )
         if worst_c > max(worst, slack) + _REJECT and trust[0] > _MIN_TRUST:
-            trust = _resized(trust, 0.3, trust0)
-            continue  # rejected: the linear model was too far off that far out
+            # Rejected: the linear model was too far off that far out. Most often a knot
+            # crossing moved into the next interval (x''' jumps there, module docstring):
+            # the retry keeps every crossing where it is, in a smaller region.
+            trust = _resized(trust, 0.3 if qp.pinned else _PIN_TRUST, trust0)
+            qp.pinned = True
+            tried.append(fit[0])
+            if stalled():
+                keep()
+                return done()
+            continue
+        qp.pinned = False
         dT = abs(T_c - T) / T
         # How much of the violation the QP promised to remove did go (it promised all).
         good = worst_c <= slack or (worst > slack and (worst - worst_c) > 0.5 * (worst - 1.0))
         bad = worst_c > 1.0 + _REJECT and not (
             worst > slack and worst - worst_c > 0.1 * (worst - 1.0)
         )
+        T_prev = T
         nodes, T, lin, worst, ra, rj = cand, T_c, lin_c, worst_c, ra_c, rj_c
         T_fit = _fitted(lin, T)
         if T_fit < fit[0]:
             fit = (T_fit, nodes)
         fits.append(fit[0])
-        # Diminishing returns: the SQP's own iterate is nearly feasible (slowing it to fit
-        # costs less than _GAIN) and the last _PATIENCE steps took less than _GAIN off the
-        # duration the iterates fit in; the fitted one keeps every constraint at its points.
-        near = T_fit <= T * (1.0 + _GAIN)
-        if near and len(fits) > _PATIENCE and fits[-1 - _PATIENCE] - fits[-1] < _GAIN * fits[-1]:
+        tried.append(fit[0])
+        # The optimality gap: once the SQP's own iterate nearly fits (slowing it costs less
+        # than _NEAR), stop if the fitted duration is close to toppra's lower bound, or if
+        # the last steps took too little of what is left to gain off it; the fitted one
+        # keeps every constraint at its points.
+        near = T_fit <= T * (1.0 + _NEAR)
+        gap = fit[0] - T_lb
+        within = fit[0] <= (1.0 + _TARGET) * T_lb
+        patience = _PATIENCE[0] if within else _PATIENCE[1]
+        # What the next QP could still take off, as this one's model sees it: what slowing
+        # the iterate to fit costs, and the step it just took in T (at a fixed point both
+        # vanish); too little of the gap is not worth that QP within the target (over it,
+        # the patience rule decides).
+        promise = T_fit - T + max(T_prev - T, 0.0)
+        if stalled() or (
+            near
+            and (
+                gap <= _CLOSE * T_lb
+                or (within and promise < _KAPPA * gap)
+                or (len(fits) > patience and fits[-1 - patience] - fits[-1] < _KAPPA * gap)
+            )
+        ):
             keep()
             return done()
         if bad:
