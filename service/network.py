@@ -77,9 +77,7 @@ def make_config(
         # loopback costs microseconds.
         conf.insert_json5(
             "connect/retry",
-            json.dumps(
-                {"period_init_ms": 10, "period_max_ms": 500, "period_increase_factor": 1.5}
-            ),
+            json.dumps({"period_init_ms": 10, "period_max_ms": 500, "period_increase_factor": 1.5}),
         )
         if listen is None and connect is None:
             if role == "service":
