@@ -1,0 +1,117 @@
+"""The master's side of the bus: python-can through canopen's Network, its SDO clients
+and NMT, and an inbox of what the drives sent in the current cycle.
+
+canopen delivers frames on its notifier thread; the inbox keeps them until the cycle
+takes them, and counts every frame received, so that on the simulated clock the master
+knows when it has all the devices sent (:mod:`.lockstep_link`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+import canopen
+
+from service.drives.canopen.config import DrivesConfig
+
+log = logging.getLogger("prrs.canopen")
+
+
+@dataclass
+class Inbox:
+    """What came from the drives since the inbox was last taken."""
+
+    tpdo: dict[tuple[int, int], bytes] = field(default_factory=dict)  # (node, n) → data
+    emcy: list[tuple[int, bytes]] = field(default_factory=list)
+    heartbeat: dict[int, int] = field(default_factory=dict)  # node → NMT state
+    bus_errors: list[str] = field(default_factory=list)
+
+
+class _Counter(can.Listener):
+    """Counts frames after canopen's own listener has dispatched them."""
+
+    def __init__(self, bus: MasterBus) -> None:
+        self.bus = bus
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.bus.received(msg)
+
+
+class MasterBus:
+    def __init__(self, config: DrivesConfig) -> None:
+        self.cfg = config
+        self.network = canopen.Network()
+        self.network.listeners.append(_Counter(self))  # type: ignore[arg-type]
+        self._cond = threading.Condition()
+        self._inbox = Inbox()
+        self.count = 0  # frames received in all
+        self.tpdo_cob: dict[int, tuple[int, int]] = {}
+        kwargs: dict[str, object] = {"interface": config.interface, "channel": config.channel}
+        if config.interface == "virtual":
+            kwargs["receive_own_messages"] = False
+        else:
+            kwargs["bitrate"] = config.bitrate
+        self.network.connect(**kwargs)
+        self.nodes: dict[int, canopen.RemoteNode] = {}
+        for e in config.drives:
+            node = self.network.add_node(e.node_id, canopen.ObjectDictionary())
+            node.sdo.RESPONSE_TIMEOUT = config.sdo_timeout
+            self.nodes[e.node_id] = node
+            for n in range(len(config.tpdos)):
+                cob = 0x180 + 0x100 * n + e.node_id
+                self.tpdo_cob[cob] = (e.node_id, n)
+
+    def close(self) -> None:
+        self.network.disconnect()
+
+    def received(self, msg: can.Message) -> None:
+        with self._cond:
+            if msg.is_error_frame:
+                self._inbox.bus_errors.append(f"error frame 0x{msg.arbitration_id:08X}")
+            else:
+                self._frame(msg.arbitration_id, bytes(msg.data))
+            self.count += 1
+            self._cond.notify_all()
+
+    def _frame(self, can_id: int, data: bytes) -> None:
+        if can_id in self.tpdo_cob:
+            self._inbox.tpdo[self.tpdo_cob[can_id]] = data
+        elif 0x081 <= can_id <= 0x0FF and (can_id - 0x80) in self.nodes:
+            self._inbox.emcy.append((can_id - 0x80, data))
+        elif 0x701 <= can_id <= 0x77F and (can_id - 0x700) in self.nodes and len(data) == 1:
+            self._inbox.heartbeat[can_id - 0x700] = data[0]
+
+    def take(self) -> Inbox:
+        with self._cond:
+            inbox, self._inbox = self._inbox, Inbox()
+            return inbox
+
+    def wait_count(self, count: int, timeout: float) -> bool:
+        """Wait until ``count`` frames have been received in all."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self.count >= count, timeout)
+
+    def wait_for(self, done: Callable[[Inbox], bool], timeout: float) -> bool:
+        """Wait until ``done(inbox)`` holds for the inbox being filled."""
+        with self._cond:
+            return self._cond.wait_for(lambda: done(self._inbox), timeout)
+
+    def send(self, can_id: int, data: bytes) -> None:
+        self.network.send_message(can_id, data)
+
+    def nmt(self, command: int, node_id: int = 0) -> None:
+        """An NMT command to one node or (0) to all."""
+        self.send(0x000, bytes([command, node_id]))
+
+    def state(self) -> str | None:
+        """The bus state python-can reports (None where the interface does not say)."""
+        bus = self.network.bus
+        try:
+            state = bus.state if bus is not None else None
+        except NotImplementedError:
+            return None
+        return None if state is None else str(state.name).lower()
