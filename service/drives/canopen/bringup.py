@@ -62,6 +62,10 @@ class DriveReport:
         return dict(self.__dict__)
 
 
+def switched_on(statusword: int) -> bool:
+    return state_of(statusword) is State.SWITCHED_ON
+
+
 class BringUp:
     def __init__(self, bus: MasterBus, config: DrivesConfig, robot: Robot) -> None:
         self.bus, self.cfg, self.robot = bus, config, robot
@@ -75,19 +79,23 @@ class BringUp:
             raise BringUpError(
                 f"node {node_id}: reading 0x{index:04X}:{sub} was refused with SDO abort "
                 f"0x{exc.code:08X} ({exc})",
-                node=node_id, object=f"0x{index:04X}:{sub}", abort=exc.code,
+                node=node_id,
+                object=f"0x{index:04X}:{sub}",
+                abort=exc.code,
             ) from None
         except canopen.SdoCommunicationError as exc:
             raise BringUpError(
                 f"node {node_id}: no answer reading 0x{index:04X}:{sub} ({exc}); is the drive "
                 "powered and on the bus, with this node id and bit rate?",
-                node=node_id, object=f"0x{index:04X}:{sub}",
+                node=node_id,
+                object=f"0x{index:04X}:{sub}",
             ) from None
         size = struct.calcsize("<" + fmt)
         if len(raw) < size:
             raise BringUpError(
                 f"node {node_id}: 0x{index:04X}:{sub} has {len(raw)} bytes, expected {size}",
-                node=node_id, object=f"0x{index:04X}:{sub}",
+                node=node_id,
+                object=f"0x{index:04X}:{sub}",
             )
         return int(struct.unpack_from("<" + fmt, raw)[0])
 
@@ -98,12 +106,15 @@ class BringUp:
             raise BringUpError(
                 f"node {node_id}: writing {value} to 0x{index:04X}:{sub} was refused with SDO "
                 f"abort 0x{exc.code:08X} ({exc})",
-                node=node_id, object=f"0x{index:04X}:{sub}", abort=exc.code,
+                node=node_id,
+                object=f"0x{index:04X}:{sub}",
+                abort=exc.code,
             ) from None
         except canopen.SdoCommunicationError as exc:
             raise BringUpError(
                 f"node {node_id}: no answer writing 0x{index:04X}:{sub} ({exc})",
-                node=node_id, object=f"0x{index:04X}:{sub}",
+                node=node_id,
+                object=f"0x{index:04X}:{sub}",
             ) from None
 
     # ---- the sequence -------------------------------------------------------------------
@@ -126,6 +137,8 @@ class BringUp:
             pos = self.read(e.node_id, ob.POSITION_ACTUAL, 0, "i")
             self.write(e.node_id, ob.TARGET_POSITION, 0, "i", pos)
         self.bus.nmt(NMT_START)
+        for e in self.cfg.drives:  # still switched on, and the SDO answer follows the start
+            self._poll(e.node_id, ob.STATUSWORD, "H", switched_on, "0x6041 in switched_on")
         return reports
 
     def reset(self) -> None:
@@ -146,7 +159,9 @@ class BringUp:
             raise BringUpError(
                 f"node {missing[0]}: no boot-up within {BOOT_TIMEOUT:g} s of the NMT reset "
                 f"(missing: {missing}); is the drive powered and on the bus?",
-                node=missing[0], object="NMT boot-up", missing=missing,
+                node=missing[0],
+                object="NMT boot-up",
+                missing=missing,
             )
         self.bus.nmt(NMT_PRE_OPERATIONAL)
 
@@ -157,14 +172,18 @@ class BringUp:
         if device_type & 0xFFFF != ob.PROFILE_402:
             raise BringUpError(
                 f"node {node_id}: 0x1000 is 0x{device_type:08X}, not a CiA 402 drive",
-                node=node_id, object="0x1000:0",
+                node=node_id,
+                object="0x1000:0",
             )
         if (vendor, product) != (self.cfg.vendor_id, self.cfg.product_code):
             raise BringUpError(
                 f"node {node_id}: the wrong device: 0x1018 reads vendor 0x{vendor:08X} product "
                 f"0x{product:08X}, the configuration expects vendor 0x{self.cfg.vendor_id:08X} "
                 f"product 0x{self.cfg.product_code:08X}",
-                node=node_id, object="0x1018", vendor_id=vendor, product_code=product,
+                node=node_id,
+                object="0x1018",
+                vendor_id=vendor,
+                product_code=product,
             )
         revision = self.read(node_id, ob.IDENTITY, 3, "I")
         serial = self.read(node_id, ob.IDENTITY, 4, "I")
@@ -173,21 +192,25 @@ class BringUp:
             raise BringUpError(
                 f"node {node_id}: 0x6502 is 0x{modes:08X}: the drive has no cyclic synchronous "
                 "position mode",
-                node=node_id, object="0x6502:0",
+                node=node_id,
+                object="0x6502:0",
             )
         rated = self.read(node_id, ob.RATED_TORQUE, 0, "I") * 1e-3
         if abs(rated - self.cfg.rated_torque) > 1e-3:
             raise BringUpError(
                 f"node {node_id}: 0x6076 reads a rated torque of {rated:g} N m, the "
                 f"configuration says {self.cfg.rated_torque:g} N m",
-                node=node_id, object="0x6076:0",
+                node=node_id,
+                object="0x6076:0",
             )
         sw = self.read(node_id, ob.STATUSWORD, 0, "H")
         error = self.read(node_id, ob.ERROR_CODE, 0, "H")
         if sw & SW_FAULT:
             raise BringUpError(
                 f"node {node_id}: the drive reports a fault, error code 0x{error:04X} (0x603F)",
-                node=node_id, object="0x6041:0", error_code=error,
+                node=node_id,
+                object="0x6041:0",
+                error_code=error,
             )
         position = self.read(node_id, ob.POSITION_ACTUAL, 0, "i")
         state = state_of(sw)
@@ -249,6 +272,7 @@ class BringUp:
         """Shutdown, then switch on, each confirmed by 0x6041."""
         for cw, state in ((SHUTDOWN, State.READY_TO_SWITCH_ON), (SWITCH_ON, State.SWITCHED_ON)):
             self.write(node_id, ob.CONTROLWORD, 0, "H", cw)
+
             def reached(v: int, s: State = state) -> bool:
                 return state_of(v) is s
 
@@ -257,6 +281,7 @@ class BringUp:
     def _poll(
         self, node_id: int, index: int, fmt: str, ok: Callable[[int], bool], what: str
     ) -> None:
+        """Read until ``ok`` (a fault on the way is an error with its code)."""
         deadline = time.monotonic() + POLL_TIMEOUT
         while True:
             v = self.read(node_id, index, 0, fmt)
@@ -266,11 +291,14 @@ class BringUp:
                 code = self.read(node_id, ob.ERROR_CODE, 0, "H")
                 raise BringUpError(
                     f"node {node_id}: the drive faulted (0x603F = 0x{code:04X}) waiting for {what}",
-                    node=node_id, object="0x6041:0", error_code=code,
+                    node=node_id,
+                    object="0x6041:0",
+                    error_code=code,
                 )
             if time.monotonic() > deadline:
                 raise BringUpError(
                     f"node {node_id}: 0x{index:04X} reads {v}, not {what} after {POLL_TIMEOUT:g} s",
-                    node=node_id, object=f"0x{index:04X}:0",
+                    node=node_id,
+                    object=f"0x{index:04X}:0",
                 )
             time.sleep(0.01)

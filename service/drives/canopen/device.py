@@ -66,16 +66,17 @@ class SimulatedDrive:
         hardware: Scaling,
         *,
         serial: int = 0,
-        product_code: int | None = None,
+        overrides: dict[tuple[int, int], int] | None = None,
     ) -> None:
         self.node_id = node_id
         self.hardware = hardware
         self.od = load_eds(node_id)
-        self._overrides = {(ob.IDENTITY, 4): serial}
-        if product_code is not None:
-            self._overrides[(ob.IDENTITY, 2)] = product_code
+        # What this unit differs in from its EDS: its serial number, and whatever a test
+        # makes different (another product code, no CSP in 0x6502).
+        self._overrides = {(ob.IDENTITY, 4): serial, **(overrides or {})}
         self.dead = False  # an injected dead node: silent on the bus
         self.lose_tpdos = 0  # TPDOs still to be lost (injected)
+        self.persistent_fault: int | None = None  # a fault every reset finds again (its code)
         self._sensed = (hardware.offset, 0.0)
         self.reset()
 
@@ -100,6 +101,8 @@ class SimulatedDrive:
         self._next_heartbeat = 0.0
         self._master_heard: float | None = None
         self.emcy_pending: list[Frame] = []
+        if self.persistent_fault is not None:  # the power-up self-test finds it again
+            self.inject_fault(self.persistent_fault)
         return [(0x700 + self.node_id, bytes([BOOTUP]))]
 
     def nmt_command(self, cs: int) -> list[Frame]:
@@ -218,9 +221,7 @@ class SimulatedDrive:
         self.sm.fault()
         self.values[(ob.ERROR_CODE, 0)] = code
         self.values[(ob.ERROR_REGISTER, 0)] = register
-        self.emcy_pending.append(
-            (0x80 + self.node_id, struct.pack("<HB5x", code, register))
-        )
+        self.emcy_pending.append((0x80 + self.node_id, struct.pack("<HB5x", code, register)))
 
     # ---- PDOs and SYNC -----------------------------------------------------------------
 

@@ -133,7 +133,9 @@ class Cia402Master:
 
     @property
     def enabled(self) -> bool:
-        return all(enabled(s) for s in self._status)
+        """All six following their targets, as their latest TPDOs say (a drive whose TPDO
+        is missing does not count)."""
+        return all(enabled(s) and not m for s, m in zip(self._status, self._missing, strict=True))
 
     def _controlwords(self) -> list[int]:
         if self._resetting > 0:  # the rising edge of bit 7 (the previous word had it 0)
@@ -284,7 +286,12 @@ class Cia402Master:
         return CycleFeedback(k, t, q, qd, list(self._status), self.enabled, new, self.counters())
 
     def _fault(
-        self, kind: str, slider: int | None, t: float, code: int = 0, register: int = 0,
+        self,
+        kind: str,
+        slider: int | None,
+        t: float,
+        code: int = 0,
+        register: int = 0,
         emcy: bool = False,
     ) -> DriveFault | None:
         """Latch a fault; None if one is latched already (the first one is the news)."""

@@ -31,6 +31,17 @@ class Inbox:
     bus_errors: list[str] = field(default_factory=list)
 
 
+def from_a_drive(can_id: int) -> bool:
+    """Whether a drive sends frames with this COB-ID (EMCY, TPDOs, SDO answers,
+    heartbeats), not a master or a tool (NMT, SYNC, RPDOs, SDO requests)."""
+    function = can_id & 0x780
+    return (
+        (function == 0x080 and can_id != 0x080)
+        or function in (0x180, 0x280, 0x380, 0x480, 0x580)
+        or function == 0x700
+    )
+
+
 class _Counter(can.Listener):
     """Counts frames after canopen's own listener has dispatched them."""
 
@@ -48,7 +59,7 @@ class MasterBus:
         self.network.listeners.append(_Counter(self))  # type: ignore[arg-type]
         self._cond = threading.Condition()
         self._inbox = Inbox()
-        self.count = 0  # frames received in all
+        self.count = 0  # frames received from the drives in all
         self.tpdo_cob: dict[int, tuple[int, int]] = {}
         kwargs: dict[str, object] = {"interface": config.interface, "channel": config.channel}
         if config.interface == "virtual":
@@ -74,7 +85,8 @@ class MasterBus:
                 self._inbox.bus_errors.append(f"error frame 0x{msg.arbitration_id:08X}")
             else:
                 self._frame(msg.arbitration_id, bytes(msg.data))
-            self.count += 1
+            if not msg.is_error_frame and from_a_drive(msg.arbitration_id):
+                self.count += 1
             self._cond.notify_all()
 
     def _frame(self, can_id: int, data: bytes) -> None:

@@ -74,9 +74,9 @@ ERR_GENERIC = 0x1000
 
 
 def interpolation_period_record(period: float) -> tuple[int, int]:
-    """0x60C2 as (value, index) with period = value · 10^index s, the smallest index that
-    makes value a whole number below 256 (4 ms → (4, -3))."""
-    for index in range(-6, 1):
+    """0x60C2 as (value, index) with period = value · 10^index s, the largest index that
+    makes value a whole number (4 ms → (4, -3), not (40, -4))."""
+    for index in range(0, -7, -1):
         value = period / 10.0**index
         if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
             return round(value), index
