@@ -31,6 +31,7 @@ from typing import Any  # noqa: E402
 
 from control import PrrsError  # noqa: E402
 from service.cli.arguments import print_json  # noqa: E402
+from service.cli.canopen import add_canopen_command  # noqa: E402
 from service.cli.offline import add_offline_commands  # noqa: E402
 from service.cli.processes import add_process_commands  # noqa: E402
 from service.cli.requests import add_request_commands  # noqa: E402
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     add_offline_commands(sub)
     add_process_commands(sub)
+    add_canopen_command(sub)
     add_request_commands(sub)
     return ap
 

@@ -42,7 +42,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("prrs.router")  # the router's (the service and the drives log their own)
 
 
-def _wait_for_signal() -> None:
+def wait_for_signal() -> None:
+    """Block until Ctrl-C or SIGTERM."""
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
@@ -86,7 +87,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             if recorder is not None:  # queued from the first message on; its writer
                 recorder.start()  # process starts once the stream runs (see diagnostics)
             print(f"prrs service for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
-            _wait_for_signal()
+            wait_for_signal()
             svc.close()
     finally:
         if recorder is not None:  # after the service: writes all it saw, completes the file
@@ -152,7 +153,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
-        _wait_for_signal()
+        wait_for_signal()
         sim.close()
     return 0
 
@@ -182,7 +183,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     with open_session(conf) as session:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
         print(f"zenoh router {session.zid()} listening on {endpoints}", flush=True)
-        _wait_for_signal()
+        wait_for_signal()
     return 0
 
 

@@ -76,6 +76,7 @@ class DeviceRack:
         self.plant.reset(start or robot.home, t0=0.0)
         self.plant.brake("the drives are not enabled")
         self._sense()
+        self.sync_pose = self.plant.pose()  # the true pose at the latest SYNC
         self.frames: list[LoggedFrame] = []
         self.sent = 0
         self.syncs = 0
@@ -171,6 +172,7 @@ class DeviceRack:
         t = plant.now
         self._due(t)
         m = plant.measure()
+        self.sync_pose = plant.pose()
         out: list[Frame] = []
         for i, nid in enumerate(self.order):
             d = self.drives[nid]

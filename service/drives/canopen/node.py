@@ -1,0 +1,404 @@
+"""``prrs canopen``: the CiA 402 master as the service's drive node.
+
+Towards the service it is a drive node like ``prrs sim``: it takes ``{ns}/cmd``,
+publishes ``{ns}/feedback`` (one sample per SYNC, stamped with the SYNC's time) and
+``{ns}/alive``, and on the simulated clock hosts ``{ns}/sim/run``. Towards the bus it is
+the master of :mod:`.bringup` and :mod:`.master`. With ``simulate`` the six drives are
+:mod:`.rack`'s simulated devices on a python-can ``virtual`` bus in this process; the
+master's code is the one that would talk to real drives.
+
+On the simulated clock the node hands out time in cycles: cycle k runs once the
+service's setpoints cover the position it latches (``t_k`` + lead) and the runner's
+budget has reached ``t_k``. The setpoints are taken at the SYNC instants. The service's
+brake (``"brake": true``) disables operation from the first SYNC at or after the batch
+that carries it; a batch that holds still where the drives stand re-enables them (after
+a fault: a fault reset first), all six in one SYNC. Every feedback sample (t, q, q̇ as
+float64) is folded into ``feedback_sha256``, as ``prrs sim --clock sim`` does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from control.errors import InvalidRequestError, PrrsError, number_in_range
+from control.plant import PlantConfig
+from control.pose import Pose
+from control.robot import Robot
+from service.drives.canopen.bringup import BringUp, DriveReport
+from service.drives.canopen.config import DrivesConfig
+from service.drives.canopen.device import SimulatedDrive
+from service.drives.canopen.lockstep_link import LockstepLink
+from service.drives.canopen.master import Cia402Master, CycleFeedback
+from service.drives.canopen.master_bus import MasterBus
+from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
+from service.drives.cia402.cycle import SetpointBuffer
+from service.drives.plant_drives import REENABLE_TOLERANCE, parse_setpoints
+from service.protocol import (
+    alive_who,
+    decode_body,
+    encode,
+    encode_measured,
+    encode_reply,
+    error_reply,
+    internal_error_reply,
+    keys,
+)
+
+log = logging.getLogger("prrs.canopen")
+
+#: Wall-clock period of the liveness messages while time stands still [s].
+ALIVE_PERIOD = 0.5
+MAX_SIM_TIME = 1e6
+
+
+@dataclass(frozen=True)
+class CanopenNodeConfig:
+    simulate: bool = True  # the simulated devices on a virtual bus
+    sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
+    until: float | None = None  # initial time budget [s]; None runs freely
+    start: Pose | None = None
+    candump: str | None = None  # write every frame candump-style here at the end
+    injections: tuple[Injection, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class _Switch:
+    """A brake or a re-enable, in force from the first SYNC at or after ``t``."""
+
+    t: float
+    brake: bool
+    hold: np.ndarray | None  # the hold position of a re-enabling batch
+
+
+class CanopenDrives:
+    """See the module docstring. Construction brings the drives up (raises
+    :class:`~service.drives.canopen.errors.BringUpError`); :meth:`start` runs the cycle."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        session: zenoh.Session,
+        robot_id: str,
+        drives: DrivesConfig,
+        config: CanopenNodeConfig | None = None,
+        plant_config: PlantConfig | None = None,
+    ) -> None:
+        self.cfg = config or CanopenNodeConfig()
+        self.robot = robot
+        self.keys = keys(robot_id)
+        self.rack: DeviceRack | None = None
+        self.link: LockstepLink | None = None
+        if self.cfg.simulate:
+            # a channel of this process alone: python-can's virtual bus never leaves it
+            drives = drives.with_channel("virtual", f"prrs-canopen-{robot_id}-{os.getpid()}")
+            self.link = LockstepLink()
+            devices = [
+                SimulatedDrive(e.node_id, e.scaling, serial=0x5000 + e.node_id)
+                for e in drives.drives
+            ]
+            self.rack = DeviceRack(robot, devices, drives.channel, plant_config=plant_config,
+                                   start=self.cfg.start, link=self.link)  # fmt: skip
+            for inj in self.cfg.injections:
+                self.rack.inject(inj)
+            self.rack.start()
+        else:
+            raise InvalidRequestError(
+                "the simulated clock needs the simulated drives (--simulate): real drives "
+                "run on the wall clock",
+                field="simulate",
+            )
+        self.drives_cfg = drives
+        self.timing = drives.timing
+        self.bus = MasterBus(drives)
+        try:
+            self.reports: list[DriveReport] = BringUp(self.bus, drives, robot).run()
+        except PrrsError:
+            self._close_bus()
+            raise
+        self.master = Cia402Master(
+            self.bus, drives, [r.position for r in self.reports], link=self.link
+        )
+        self.master.enable()
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._buffer = SetpointBuffer(self.timing.dt)
+        self._switches: list[_Switch] = []
+        self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
+        self._heard_service: float | None = None
+        self._hash = hashlib.sha256()
+        self._last: CycleFeedback | None = None
+        self._last_msg: dict[str, Any] = {}
+        self._braked_by_service = False
+        self.rejected = 0
+        block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
+        self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
+        self._pub_alive = session.declare_publisher(self.keys["alive"])
+        self._entities: list[Any] = [
+            session.declare_subscriber(self.keys["cmd"], self._on_cmd),
+            session.declare_subscriber(self.keys["alive"], self._on_alive),
+            session.declare_queryable(self.keys["sim_run"], self._on_run),
+            session.declare_queryable(self.keys["sim_run"] + "/inject", self._on_inject),
+        ]
+        self._thread = threading.Thread(target=self._run, name="prrs-canopen", daemon=True)
+
+    # ---- lifecycle ---------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the cycle; disable the drives and set them pre-operational."""
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        self._thread.join(timeout=5.0)
+        for e in self._entities:
+            e.undeclare()
+        try:
+            self.master.shutdown()
+        except PrrsError as exc:
+            log.warning("shutting the drives down: %s", exc)
+        self._close_bus()
+
+    def _close_bus(self) -> None:
+        self.bus.close()
+        if self.rack is not None:
+            if self.cfg.candump:
+                Path(self.cfg.candump).write_text("\n".join(self.rack.log_lines()) + "\n")
+            self.rack.close()
+
+    def digest(self) -> str:
+        with self._cond:
+            return self._hash.hexdigest()
+
+    # ---- inputs ----------------------------------------------------------------------------
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        try:
+            batch, brake = parse_setpoints(sample.payload.to_bytes())
+        except (KeyError, TypeError, ValueError) as exc:
+            self.rejected += 1
+            log.warning("malformed setpoints ignored: %s", exc)
+            return
+        with self._cond:
+            self._heard_service = time.monotonic()
+            if len(batch.t):
+                t0 = float(batch.t[0])
+                if brake:
+                    self._switches.append(_Switch(t0, True, None))
+                elif float(np.abs(batch.qd).max()) == 0.0:
+                    self._switches.append(_Switch(t0, False, batch.q[0].copy()))
+                self._buffer.put(batch.t, batch.q, batch.tau_ff)
+            self._cond.notify_all()
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if alive_who(sample.payload.to_bytes()) == "service":
+            with self._cond:
+                self._heard_service = time.monotonic()
+
+    def _on_run(self, query: zenoh.Query) -> None:
+        """The time budget, as ``prrs sim --clock sim``'s (docs/clocks.md)."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            body = decode_body(raw)
+            if not isinstance(body, dict) or set(body) - {"until", "wait"}:
+                raise InvalidRequestError(
+                    'expected {"until": T | null, "wait": bool} (all optional)', field="body"
+                )
+            if not isinstance(body.get("wait", False), bool):
+                raise InvalidRequestError("wait: expected true or false", field="wait")
+            with self._cond:
+                if "until" in body:
+                    until = body["until"]
+                    self._until = (
+                        math.inf
+                        if until is None
+                        else number_in_range(until, 0.0, MAX_SIM_TIME, "until", unit="s")
+                    )
+                    self._cond.notify_all()
+                reply = self._report()
+        except (PrrsError, ValueError) as exc:
+            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
+            reply = error_reply(err)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/run query failed")
+            reply = internal_error_reply(exc)
+        else:
+            if body.get("wait") and not math.isinf(self._until):
+                threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
+                return
+        with query:
+            query.reply(self.keys["sim_run"], encode_reply(reply))
+
+    def _reply_at_budget(self, query: zenoh.Query) -> None:
+        deadline = time.monotonic() + 60.0
+        with self._cond:
+            while self._next_t() <= self._until + 1e-9 and not self._stop.is_set():
+                if not self._cond.wait(min(1.0, deadline - time.monotonic())):
+                    if time.monotonic() >= deadline:
+                        break
+            reply = self._report()
+        with query:
+            query.reply(self.keys["sim_run"], encode_reply(reply))
+
+    def _on_inject(self, query: zenoh.Query) -> None:
+        """A fault injected into the simulated drives (tests): ``{"at": T, "kind": KIND,
+        "node": N, "code": C}``, KIND one of die, fault, lose_tpdos, late_sync."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            body = decode_body(raw)
+            if not isinstance(body, dict) or set(body) - {"at", "kind", "node", "code"}:
+                raise InvalidRequestError('expected {"at", "kind", "node", "code"}', field="body")
+            at = number_in_range(body.get("at", 0.0), 0.0, MAX_SIM_TIME, "at", unit="s")
+            kind = body.get("kind")
+            if kind == "late_sync":
+                with self._cond:
+                    self.master.late_at.add(math.ceil(at / self.timing.period - 1e-9))
+            elif kind in INJECTIONS and self.rack is not None:
+                code = body.get("code", 0x1000 if kind == "fault" else 1)
+                self.rack.inject(Injection(at, kind, int(body.get("node", 0)), int(code)))
+            else:
+                raise InvalidRequestError(
+                    f"kind: expected one of {[*INJECTIONS, 'late_sync']}", field="kind"
+                )
+            reply: dict[str, Any] = {"ok": True}
+        except (PrrsError, ValueError, TypeError) as exc:
+            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
+            reply = error_reply(err)
+        with query:
+            query.reply(self.keys["sim_run"] + "/inject", encode_reply(reply))
+
+    def _report(self) -> dict[str, Any]:
+        last = self._last_msg
+        return {
+            "ok": True,
+            "clock": "sim",
+            "t": last.get("t", 0.0),
+            "until": None if math.isinf(self._until) else self._until,
+            "steps": self.master.k,
+            "feedback_sha256": self._hash.hexdigest(),
+            "braked": last.get("braked", False),
+            "brake_reason": last.get("brake_reason"),
+            "true_position": last.get("true_position"),
+            "true_rotation": last.get("true_rotation"),
+            **self.master.counters(),
+        }
+
+    # ---- the cycle -------------------------------------------------------------------------
+
+    def _next_t(self) -> float:
+        return self.timing.sync_time(self.master.k)
+
+    def _ready(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The setpoints of the next cycle, if the service's cover it and the budget
+        allows it (under the lock)."""
+        k = self.master.k
+        if self.timing.sync_time(k) > self._until + 1e-9:
+            return None
+        row = self._buffer.get(self.timing.target_index(k))
+        tau = self._buffer.get(self.timing.torque_index(k))
+        if row is None or tau is None:
+            return None
+        return row[0], tau[1]
+
+    def _apply_switches(self, t: float) -> None:
+        """Brakes and re-enables in force by SYNC time ``t`` (under the lock)."""
+        due = [s for s in self._switches if s.t <= t + 1e-9]
+        self._switches = [s for s in self._switches if s.t > t + 1e-9]
+        for s in due:
+            if s.brake and not self._braked_by_service:
+                self._braked_by_service = True
+                self.master.disable()
+                log.info("drives disabled at t = %.3f, as the service commands", t)
+            elif not s.brake and s.hold is not None and self._braked_by_service:
+                # only after the service's brake: a fault's stop ends in one, and the
+                # service's reset releases it with a hold where the drives stand
+                here = self._last.q if self._last is not None else s.hold
+                if np.abs(s.hold - here).max() <= REENABLE_TOLERANCE:
+                    self._braked_by_service = False
+                    self.master.enable()
+                    log.info("drives re-enabled at t = %.3f", t)
+
+    def _run(self) -> None:
+        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+        q0 = np.array([e.scaling.metres(r.position) for e, r in pairs])
+        try:
+            self._cycle(q0, np.zeros(6))  # SYNC 0: enable where they stand; feedback at t = 0
+            last_alive = time.monotonic()
+            while not self._stop.is_set():
+                with self._cond:
+                    ready = self._ready()
+                    if ready is None:
+                        waited = self._cond.wait(ALIVE_PERIOD)
+                        if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
+                            last_alive = time.monotonic()
+                            self._alive()
+                        continue
+                    self._apply_switches(self._next_t())
+                    self._buffer.drop_before(self.timing.torque_index(self.master.k))
+                self._cycle(*ready)
+        except PrrsError as exc:
+            log.error("the drive cycle stopped: %s", exc)
+            with self._cond:
+                self._last_msg = {**self._last_msg, "braked": True, "brake_reason": exc.message}
+
+    def _cycle(self, q: np.ndarray, tau: np.ndarray) -> None:
+        fb = self.master.cycle(q, tau)
+        with self._cond:
+            self._last = fb
+            self._publish(fb)
+            self._cond.notify_all()
+
+    def _publish(self, fb: CycleFeedback) -> None:
+        self._hash.update(np.concatenate([[fb.t], fb.q, fb.qd]).astype(np.float64).tobytes())
+        braked = not fb.enabled
+        reason = None
+        if self.master.fault is not None:
+            reason = self.master.fault.describe()
+        elif self._braked_by_service:
+            reason = "commanded by the service after its fault stop"
+        elif braked:
+            reason = "the drives are not enabled"
+        msg: dict[str, Any] = {
+            "t": fb.t,
+            "q": fb.q.tolist(),
+            "qd": fb.qd.tolist(),
+            "braked": braked,
+            "brake_reason": reason,
+            "clock": "sim",
+            **fb.counters,
+        }
+        if self.rack is not None:
+            p, R = self.rack.sync_pose
+            msg["true_position"] = p.tolist()
+            msg["true_rotation"] = R.ravel().tolist()
+        if fb.fault is not None:
+            msg["drive_fault"] = fb.fault.to_dict()
+        self._last_msg = msg
+        self._pub.put(encode_measured(msg, fb.q, fb.qd))
+
+    def _alive(self) -> None:
+        """While time stands still (under the lock): repeat the last feedback, say we are
+        alive, and disable the drives if the service has been silent too long."""
+        waiting_for_service = self._next_t() <= self._until + 1e-9
+        if self._heard_service is not None and waiting_for_service:
+            silent = time.monotonic() - self._heard_service
+            if silent > self.cfg.sim_timeout and not self._braked_by_service:
+                log.warning("no sign of the service for %.1f s: the drives are disabled", silent)
+                self._braked_by_service = True
+                self.master.disable()
+        if self._last_msg:
+            repeat = {k: v for k, v in self._last_msg.items() if k != "drive_fault"}
+            self._pub.put(encode({**repeat, "repeat": True}))
+        self._pub_alive.put(encode({"who": "drives", "t": self._last_msg.get("t", 0.0)}))
