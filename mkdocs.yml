@@ -24,6 +24,7 @@ nav:
   - Planner: planner.md
   - Protocol: protocol.md
   - Clocks and drives: clocks.md
+  - Real drives (CANopen): drives.md
   - Simulation: simulation.md
   - Diagnostics: diagnostics.md
   - Reliability: reliability.md
