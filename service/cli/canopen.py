@@ -47,20 +47,20 @@ def cmd_canopen(args: argparse.Namespace) -> int:
             return _check(args, robot, drives)
         if args.clock == "sim" and not args.simulate:
             raise PrrsError("--clock sim needs --simulate: real drives run on the wall clock")
-        if args.clock == "wall":
-            raise PrrsError("--clock wall is not built yet: use --clock sim --simulate")
         from service.drives.canopen.node import CanopenDrives, CanopenNodeConfig
 
         cfg = CanopenNodeConfig(
+            clock=args.clock,
             simulate=args.simulate,
             sim_timeout=args.sim_timeout,
+            watchdog=args.watchdog,
             until=args.until,
             candump=args.candump,
             injections=tuple(args.inject or ()),
         )
         with open_session(config_from_args(args, "client")) as session:
-            node = CanopenDrives(robot, session, args.robot_id, drives, cfg,
-                                 plant_config_from_args(args, origin=0.0))  # fmt: skip
+            plant = plant_config_from_args(args, origin=0.0)  # the rack's plant starts at 0
+            node = CanopenDrives(robot, session, args.robot_id, drives, cfg, plant)
             node.start()
             print(f"CANopen drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
             try:

@@ -50,6 +50,8 @@ log = logging.getLogger("prrs.canopen")
 
 #: Wall time the simulated clock's master waits for a cycle's frames [s].
 LOCKSTEP_TIMEOUT = 10.0
+#: Wall clock: TPDOs are awaited until this long before the next SYNC [s].
+WALL_MARGIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -113,11 +115,11 @@ class Cia402Master:
         self._state: list[State | None] = [State.SWITCHED_ON] * n
         self._missing = [0] * n  # TPDOs lost in a row
         self._late_run = 0
-        self._heard = [0.0] * n  # [s] latest heartbeat (simulated time)
+        self._heard: list[float | None] = [None] * n  # [s] latest heartbeat (None: none yet)
         self._hb_out = {e.node_id: False for e in config.drives}  # counted as lost
         self._next_heartbeat = 0.0
         self._resetting = 0  # cycles of the fault reset's pulse left
-        self._sync_deadline: float | None = None
+        self._reenabling = False
 
     # ---- what the drives are told to be --------------------------------------------------
 
@@ -126,6 +128,7 @@ class Cia402Master:
         if any(s is State.FAULT for s in self._state):
             self._resetting = 1
         self.wanted = State.OPERATION_ENABLED
+        self._reenabling = True  # the latched fault clears once all six follow again
 
     def disable(self) -> None:
         """Disable operation (the service's brake): 0x605C decides how the drive stops."""
@@ -197,13 +200,11 @@ class Cia402Master:
         return fb
 
     def _send_sync(self, k: int) -> bool:
-        """SYNC k; whether it went out late (on the wall clock, past the SYNC window)."""
+        """SYNC k; whether it went out late (on the wall clock, where t_k is the host's
+        CLOCK_MONOTONIC: past the SYNC window)."""
         late = k in self.late_at
-        if self.link is None:
-            now = time.monotonic()
-            if self._sync_deadline is not None and now > self._sync_deadline + self.cfg.sync_window:
-                late = True
-            self._sync_deadline = (self._sync_deadline or now) + self.timing.period
+        if self.link is None and time.monotonic() - self.timing.sync_time(k) > self.cfg.sync_window:
+            late = True
         self.bus.send(0x080, b"")
         return late
 
@@ -218,7 +219,9 @@ class Cia402Master:
                 )
         else:
             want = {(e.node_id, n) for e in self.cfg.drives for n in range(len(self.cfg.tpdos))}
-            self.bus.wait_for(lambda box: want <= set(box.tpdo), self.cfg.sync_window)
+            # a TPDO answering SYNC k counts if it comes before SYNC k + 1 is due
+            due = self.timing.sync_time(k + 1) - time.monotonic() - WALL_MARGIN
+            self.bus.wait_for(lambda box: want <= set(box.tpdo), max(due, 0.0))
         return self.bus.take()
 
     def _supervise(self, k: int, t: float, inbox: Inbox, late: bool) -> CycleFeedback:
@@ -242,10 +245,11 @@ class Cia402Master:
                 more = inbox.tpdo.get((e.node_id, n))
                 if more is not None:
                     extra[i] = _unpack(cfg.tpdos[n], more)
-            if e.node_id in inbox.heartbeat:
+            heard = self._heard[i]
+            if e.node_id in inbox.heartbeat or heard is None:  # the first cycle starts it
                 self._heard[i] = t
                 self._hb_out[e.node_id] = False
-            elif t - self._heard[i] > cfg.heartbeat_timeout + 1e-9 and not self._hb_out[e.node_id]:
+            elif t - heard > cfg.heartbeat_timeout + 1e-9 and not self._hb_out[e.node_id]:
                 self._hb_out[e.node_id] = True
                 self.heartbeat_lost += 1
                 new = new or self._fault("heartbeat_lost", i, t)
@@ -278,9 +282,11 @@ class Cia402Master:
         else:
             qd = velocity_from_positions(self._q_prev, q, self.timing.period)
         self._q_prev = q
-        if self.enabled and self.fault is not None and self.wanted is State.OPERATION_ENABLED:
-            log.info("cycle %d: drives re-enabled; fault cleared (%s)", k, self.fault.describe())
-            self.fault = None
+        if self.enabled and self._reenabling and new is None:
+            self._reenabling = False
+            if self.fault is not None:
+                log.info("cycle %d: re-enabled; fault cleared (%s)", k, self.fault.describe())
+                self.fault = None
         if new is not None:
             log.warning("cycle %d: %s", k, new.describe())
         return CycleFeedback(k, t, q, qd, list(self._status), self.enabled, new, self.counters())

@@ -39,7 +39,7 @@ from service.drives.canopen.bringup import BringUp, DriveReport
 from service.drives.canopen.config import DrivesConfig
 from service.drives.canopen.device import SimulatedDrive
 from service.drives.canopen.lockstep_link import LockstepLink
-from service.drives.canopen.master import Cia402Master, CycleFeedback
+from service.drives.canopen.master import Cia402Master, CycleFeedback, DriveFault
 from service.drives.canopen.master_bus import MasterBus
 from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
 from service.drives.cia402.cycle import SetpointBuffer
@@ -64,8 +64,11 @@ MAX_SIM_TIME = 1e6
 
 @dataclass(frozen=True)
 class CanopenNodeConfig:
+    clock: str = "sim"  # "sim": the node hands out time in cycles; "wall": real time
     simulate: bool = True  # the simulated devices on a virtual bus
     sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
+    watchdog: float = 0.02  # wall clock: the setpoints run out this long: disable
+    frame_cycles: int = 5  # wall clock: cycles per feedback message (20 ms)
     until: float | None = None  # initial time budget [s]; None runs freely
     start: Pose | None = None
     candump: str | None = None  # write every frame candump-style here at the end
@@ -99,25 +102,26 @@ class CanopenDrives:
         self.keys = keys(robot_id)
         self.rack: DeviceRack | None = None
         self.link: LockstepLink | None = None
-        if self.cfg.simulate:
-            # a channel of this process alone: python-can's virtual bus never leaves it
-            drives = drives.with_channel("virtual", f"prrs-canopen-{robot_id}-{os.getpid()}")
-            self.link = LockstepLink()
-            devices = [
-                SimulatedDrive(e.node_id, e.scaling, serial=0x5000 + e.node_id)
-                for e in drives.drives
-            ]
-            self.rack = DeviceRack(robot, devices, drives.channel, plant_config=plant_config,
-                                   start=self.cfg.start, link=self.link)  # fmt: skip
-            for inj in self.cfg.injections:
-                self.rack.inject(inj)
-            self.rack.start()
-        else:
+        if self.cfg.clock == "sim" and not self.cfg.simulate:
             raise InvalidRequestError(
                 "the simulated clock needs the simulated drives (--simulate): real drives "
                 "run on the wall clock",
                 field="simulate",
             )
+        if self.cfg.simulate:
+            # a channel of this process alone: python-can's virtual bus never leaves it
+            drives = drives.with_channel("virtual", f"prrs-canopen-{robot_id}-{os.getpid()}")
+            self.link = LockstepLink() if self.cfg.clock == "sim" else None
+            devices = [
+                SimulatedDrive(e.node_id, e.scaling, serial=0x5000 + e.node_id)
+                for e in drives.drives
+            ]
+            wall = time.monotonic if self.cfg.clock == "wall" else None
+            self.rack = DeviceRack(robot, devices, drives.channel, plant_config=plant_config,
+                                   start=self.cfg.start, link=self.link, clock=wall)  # fmt: skip
+            for inj in self.cfg.injections:
+                self.rack.inject(inj)
+            self.rack.start()
         self.drives_cfg = drives
         self.timing = drives.timing
         self.bus = MasterBus(drives)
@@ -147,10 +151,12 @@ class CanopenDrives:
         self._entities: list[Any] = [
             session.declare_subscriber(self.keys["cmd"], self._on_cmd),
             session.declare_subscriber(self.keys["alive"], self._on_alive),
-            session.declare_queryable(self.keys["sim_run"], self._on_run),
             session.declare_queryable(self.keys["sim_run"] + "/inject", self._on_inject),
         ]
-        self._thread = threading.Thread(target=self._run, name="prrs-canopen", daemon=True)
+        if self.cfg.clock == "sim":
+            self._entities.append(session.declare_queryable(self.keys["sim_run"], self._on_run))
+        run = self._run if self.cfg.clock == "sim" else self._run_wall
+        self._thread = threading.Thread(target=run, name="prrs-canopen", daemon=True)
 
     # ---- lifecycle ---------------------------------------------------------------------
 
@@ -353,6 +359,59 @@ class CanopenDrives:
             with self._cond:
                 self._last_msg = {**self._last_msg, "braked": True, "brake_reason": exc.message}
 
+    def _run_wall(self) -> None:
+        """The wall clock: SYNC k at CLOCK_MONOTONIC t_k = k · period, the setpoints at
+        those instants from the service's buffer; the targets hold while it has none,
+        and the drives are disabled once it has had none for ``watchdog``."""
+        period, master = self.timing.period, self.master
+        master.k = math.ceil(time.monotonic() / period) + 1
+        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+        q = np.array([e.scaling.metres(r.position) for e, r in pairs])
+        tau = np.zeros(6)
+        frame: list[CycleFeedback] = []
+        starved_since: float | None = None
+        try:
+            while not self._stop.is_set():
+                t = self.timing.sync_time(master.k)
+                # Slept, not spun: a spinning thread holds the GIL from the devices' thread
+                delay = t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -period:  # the host stood still: SYNC at the next instant
+                    master.k = math.ceil(time.monotonic() / period)
+                    t = self.timing.sync_time(master.k)
+                with self._cond:
+                    self._apply_switches(t)
+                    row = self._buffer.get(self.timing.target_index(master.k))
+                    trow = self._buffer.get(self.timing.torque_index(master.k))
+                    self._buffer.drop_before(self.timing.torque_index(master.k))
+                if row is not None and trow is not None:
+                    q, tau, starved_since = row[0], trow[1], None
+                elif self._heard_service is not None:
+                    starved_since = t if starved_since is None else starved_since
+                    if t - starved_since > self.cfg.watchdog and not self._braked_by_service:
+                        log.warning("no setpoints for %.3f s: the drives are disabled",
+                                    t - starved_since)  # fmt: skip
+                        with self._cond:
+                            self._braked_by_service = True
+                            master.disable()
+                fb = master.cycle(q, tau)
+                frame.append(fb)
+                if len(frame) >= self.cfg.frame_cycles or fb.fault is not None:
+                    with self._cond:
+                        self._last = fb
+                        self._publish_frame(frame, "wall")
+                    frame = []
+        except PrrsError as exc:
+            log.error("the drive cycle stopped: %s", exc)
+
+    def _publish_frame(self, frame: list[CycleFeedback], clock: str) -> None:
+        """Several cycles in one message (``frame``), the last as ``t``, ``q``, ``qd``."""
+        for fb in frame[:-1]:
+            self._hash.update(np.concatenate([[fb.t], fb.q, fb.qd]).astype(np.float64).tobytes())
+        fault = next((fb.fault for fb in frame if fb.fault is not None), None)
+        self._publish(frame[-1], clock=clock, fault=fault, frame=frame)
+
     def _cycle(self, q: np.ndarray, tau: np.ndarray) -> None:
         fb = self.master.cycle(q, tau)
         with self._cond:
@@ -360,7 +419,14 @@ class CanopenDrives:
             self._publish(fb)
             self._cond.notify_all()
 
-    def _publish(self, fb: CycleFeedback) -> None:
+    def _publish(
+        self,
+        fb: CycleFeedback,
+        *,
+        clock: str = "sim",
+        fault: DriveFault | None = None,
+        frame: list[CycleFeedback] | None = None,
+    ) -> None:
         self._hash.update(np.concatenate([[fb.t], fb.q, fb.qd]).astype(np.float64).tobytes())
         braked = not fb.enabled
         reason = None
@@ -376,15 +442,22 @@ class CanopenDrives:
             "qd": fb.qd.tolist(),
             "braked": braked,
             "brake_reason": reason,
-            "clock": "sim",
+            "clock": clock,
             **fb.counters,
         }
+        if frame is not None:
+            msg["frame"] = {
+                "t": [f.t for f in frame],
+                "q": [f.q.tolist() for f in frame],
+                "qd": [f.qd.tolist() for f in frame],
+            }
         if self.rack is not None:
             p, R = self.rack.sync_pose
             msg["true_position"] = p.tolist()
             msg["true_rotation"] = R.ravel().tolist()
-        if fb.fault is not None:
-            msg["drive_fault"] = fb.fault.to_dict()
+        fault = fault or fb.fault
+        if fault is not None:
+            msg["drive_fault"] = fault.to_dict()
         self._last_msg = msg
         self._pub.put(encode_measured(msg, fb.q, fb.qd))
 

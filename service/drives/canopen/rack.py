@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -64,11 +65,15 @@ class DeviceRack:
         plant_config: PlantConfig | None = None,
         start: Pose | None = None,
         link: LockstepLink | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self.drives = {d.node_id: d for d in drives}
         self.order = [d.node_id for d in drives]  # slider i is drives[i]
         self.channel = channel
         self.link = link or LockstepLink()
+        # Heartbeats run on this clock: simulated time by default, the host's on the wall
+        # clock (where a host that stands still skips SYNCs, and so plant time).
+        self._clock = clock
         base = plant_config or PlantConfig()
         # Time never passes here without setpoints, so the plant's own watchdog cannot
         # trip on a gap; it stays for the overload protection only.
@@ -128,9 +133,12 @@ class DeviceRack:
             self._bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
             self.sent += 1
 
+    def now(self) -> float:
+        return self.plant.now if self._clock is None else self._clock()
+
     def _frame(self, can_id: int, data: bytes) -> None:
         self.frames.append(LoggedFrame(self.plant.now, can_id, data))
-        t = self.plant.now
+        t = self.now()
         if can_id == 0x000 and len(data) == 2:
             for nid in self.order:
                 if data[1] in (0, nid) and not self.drives[nid].dead:
@@ -171,6 +179,7 @@ class DeviceRack:
         plant = self.plant
         t = plant.now
         self._due(t)
+        beat = self.now()
         m = plant.measure()
         self.sync_pose = plant.pose()
         out: list[Frame] = []
@@ -178,11 +187,11 @@ class DeviceRack:
             d = self.drives[nid]
             if d.dead:
                 continue
-            d.check_master(t)
+            d.check_master(beat)
             out += d.on_sync(t, float(m.q[i]), float(m.qd[i]))
             out += d.emcy_pending
             d.emcy_pending = []
-            out += d.heartbeat_due(t)
+            out += d.heartbeat_due(beat)
         self._send(out)
         self._step(m.q)
         self.link.done(self.syncs, self.sent)
