@@ -1,19 +1,23 @@
 """``prrs canopen``: the CiA 402 master as the service's drive node.
 
 Towards the service it is a drive node like ``prrs sim``: it takes ``{ns}/cmd``,
-publishes ``{ns}/feedback`` (one sample per SYNC, stamped with the SYNC's time) and
-``{ns}/alive``, and on the simulated clock hosts ``{ns}/sim/run``. Towards the bus it is
-the master of :mod:`.bringup` and :mod:`.master`. With ``simulate`` the six drives are
-:mod:`.rack`'s simulated devices on a python-can ``virtual`` bus in this process; the
-master's code is the one that would talk to real drives.
+publishes ``{ns}/feedback`` (one sample per SYNC, stamped with the SYNC's time, in
+frames: ``sim_frame_cycles`` cycles a message on the simulated clock, ``frame_cycles``
+on the wall clock) and ``{ns}/alive``, and on the simulated clock hosts
+``{ns}/sim/run``. Towards the bus it is the master of :mod:`.bringup` and
+:mod:`.master`. With ``simulate`` the six drives are :mod:`.rack`'s simulated devices on
+a python-can ``virtual`` bus in this process; the master's code is the one that would
+talk to real drives.
 
-On the simulated clock the node hands out time in cycles: cycle k runs once the
-service's setpoints cover the position it latches (``t_k`` + lead) and the runner's
-budget has reached ``t_k``. The setpoints are taken at the SYNC instants. The service's
-brake (``"brake": true``) disables operation from the first SYNC at or after the batch
-that carries it; a batch that holds still where the drives stand re-enables them (after
-a fault: a fault reset first), all six in one SYNC. Every feedback sample (t, q, q̇ as
-float64) is folded into ``feedback_sha256``, as ``prrs sim --clock sim`` does.
+On the simulated clock the node hands out time in cycles, a frame at a time: a frame
+runs once the service's setpoints cover the position every one of its cycles latches
+(``t_k`` + lead) and the runner's budget has reached its cycles; frames end on a grid of
+cycles or at the budget, so where they end never depends on when messages arrived. The
+setpoints are taken at the SYNC instants. The service's brake (``"brake": true``)
+disables operation from the first SYNC at or after the batch that carries it; a batch
+that holds still where the drives stand re-enables them (after a fault: a fault reset
+first), all six in one SYNC. Every feedback sample (t, q, q̇ as float64) is folded into
+``feedback_sha256``, as ``prrs sim --clock sim`` does.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from service.drives.canopen.bringup import BringUp, DriveReport
 from service.drives.canopen.config import DrivesConfig
 from service.drives.canopen.device import SimulatedDrive
 from service.drives.canopen.lockstep_link import LockstepLink
-from service.drives.canopen.master import Cia402Master, CycleFeedback, DriveFault
+from service.drives.canopen.master import Cia402Master, CycleFeedback
 from service.drives.canopen.master_bus import MasterBus
 from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
 from service.drives.cia402.cycle import SetpointBuffer
@@ -69,6 +73,9 @@ class CanopenNodeConfig:
     sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
     watchdog: float = 0.02  # wall clock: the setpoints run out this long: disable
     frame_cycles: int = 5  # wall clock: cycles per feedback message (20 ms)
+    # Sim clock: cycles per feedback message (8 ms); the service keeps its setpoints 30 ms
+    # ahead, so the next frame is covered while the service takes this one.
+    sim_frame_cycles: int = 2
     until: float | None = None  # initial time budget [s]; None runs freely
     start: Pose | None = None
     candump: str | None = None  # write every frame candump-style here at the end
@@ -306,18 +313,6 @@ class CanopenDrives:
     def _next_t(self) -> float:
         return self.timing.sync_time(self.master.k)
 
-    def _ready(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The setpoints of the next cycle, if the service's cover it and the budget
-        allows it (under the lock)."""
-        k = self.master.k
-        if self.timing.sync_time(k) > self._until + 1e-9:
-            return None
-        row = self._buffer.get(self.timing.target_index(k))
-        tau = self._buffer.get(self.timing.torque_index(k))
-        if row is None or tau is None:
-            return None
-        return row[0], tau[1]
-
     def _apply_switches(self, t: float) -> None:
         """Brakes and re-enables in force by SYNC time ``t`` (under the lock)."""
         due = [s for s in self._switches if s.t <= t + 1e-9]
@@ -336,28 +331,62 @@ class CanopenDrives:
                     self.master.enable()
                     log.info("drives re-enabled at t = %.3f", t)
 
+    def _frame_plan(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """The setpoints of each cycle of the next frame when all of it may run now, else
+        None (under the lock): up to the next point of the frame grid or the budget,
+        whichever comes first, and only once the service's setpoints cover all of it, so
+        where frames end never depends on when messages arrived."""
+        k, per = self.master.k, self.cfg.sim_frame_cycles
+        end = (k // per + 1) * per  # the first cycle of the next frame
+        plan = []
+        for j in range(k, end):
+            if self.timing.sync_time(j) > self._until + 1e-9:
+                break
+            row = self._buffer.get(self.timing.target_index(j))
+            tau = self._buffer.get(self.timing.torque_index(j))
+            if row is None or tau is None:
+                return None
+            plan.append((row[0], tau[1]))
+        return plan or None
+
     def _run(self) -> None:
+        """The simulated clock (see the module docstring)."""
         pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
         q0 = np.array([e.scaling.metres(r.position) for e, r in pairs])
         try:
-            self._cycle(q0, np.zeros(6))  # SYNC 0: enable where they stand; feedback at t = 0
+            self._frame([(q0, np.zeros(6))])  # SYNC 0: enable where they stand, t = 0
             last_alive = time.monotonic()
             while not self._stop.is_set():
                 with self._cond:
-                    ready = self._ready()
-                    if ready is None:
+                    plan = self._frame_plan()
+                    if plan is None:
                         waited = self._cond.wait(ALIVE_PERIOD)
                         if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
                             last_alive = time.monotonic()
                             self._alive()
                         continue
-                    self._apply_switches(self._next_t())
-                    self._buffer.drop_before(self.timing.torque_index(self.master.k))
-                self._cycle(*ready)
+                    k_end = self.master.k + len(plan)
+                    self._buffer.drop_before(self.timing.torque_index(k_end - 1))
+                self._frame(plan)
         except PrrsError as exc:
             log.error("the drive cycle stopped: %s", exc)
             with self._cond:
                 self._last_msg = {**self._last_msg, "braked": True, "brake_reason": exc.message}
+                self._cond.notify_all()
+
+    def _frame(self, plan: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """The cycles of one frame, then its feedback message."""
+        fbs, poses = [], []
+        for q, tau in plan:
+            with self._cond:
+                self._apply_switches(self._next_t())
+            fbs.append(self.master.cycle(q, tau))
+            if self.rack is not None:
+                poses.append(self.rack.sync_pose)
+        with self._cond:
+            self._last = fbs[-1]
+            self._publish(fbs, poses, "sim")
+            self._cond.notify_all()  # for a runner waiting for its budget
 
     def _run_wall(self) -> None:
         """The wall clock: SYNC k at CLOCK_MONOTONIC t_k = k · period, the setpoints at
@@ -369,6 +398,7 @@ class CanopenDrives:
         q = np.array([e.scaling.metres(r.position) for e, r in pairs])
         tau = np.zeros(6)
         frame: list[CycleFeedback] = []
+        poses: list[tuple[np.ndarray, np.ndarray]] = []
         starved_since: float | None = None
         try:
             while not self._stop.is_set():
@@ -397,38 +427,28 @@ class CanopenDrives:
                             master.disable()
                 fb = master.cycle(q, tau)
                 frame.append(fb)
+                if self.rack is not None:
+                    poses.append(self.rack.sync_pose)
                 if len(frame) >= self.cfg.frame_cycles or fb.fault is not None:
                     with self._cond:
                         self._last = fb
-                        self._publish_frame(frame, "wall")
-                    frame = []
+                        self._publish(frame, poses, "wall")
+                    frame, poses = [], []
         except PrrsError as exc:
             log.error("the drive cycle stopped: %s", exc)
 
-    def _publish_frame(self, frame: list[CycleFeedback], clock: str) -> None:
-        """Several cycles in one message (``frame``), the last as ``t``, ``q``, ``qd``."""
-        for fb in frame[:-1]:
-            self._hash.update(np.concatenate([[fb.t], fb.q, fb.qd]).astype(np.float64).tobytes())
-        fault = next((fb.fault for fb in frame if fb.fault is not None), None)
-        self._publish(frame[-1], clock=clock, fault=fault, frame=frame)
-
-    def _cycle(self, q: np.ndarray, tau: np.ndarray) -> None:
-        fb = self.master.cycle(q, tau)
-        with self._cond:
-            self._last = fb
-            self._publish(fb)
-            self._cond.notify_all()
-
     def _publish(
-        self,
-        fb: CycleFeedback,
-        *,
-        clock: str = "sim",
-        fault: DriveFault | None = None,
-        frame: list[CycleFeedback] | None = None,
+        self, fbs: list[CycleFeedback], poses: list[tuple[np.ndarray, np.ndarray]], clock: str
     ) -> None:
-        self._hash.update(np.concatenate([[fb.t], fb.q, fb.qd]).astype(np.float64).tobytes())
-        braked = not fb.enabled
+        """One frame: its cycles' samples in ``frame`` (with the plant's true pose when the
+        drives are simulated), the last of them in ``t``, ``q``, ``qd``; each sample folded
+        into the hash."""
+        t = np.array([f.t for f in fbs])
+        q = np.array([f.q for f in fbs])
+        qd = np.array([f.qd for f in fbs])
+        self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
+        last = fbs[-1]
+        braked = not last.enabled
         reason = None
         if self.master.fault is not None:
             reason = self.master.fault.describe()
@@ -437,29 +457,26 @@ class CanopenDrives:
         elif braked:
             reason = "the drives are not enabled"
         msg: dict[str, Any] = {
-            "t": fb.t,
-            "q": fb.q.tolist(),
-            "qd": fb.qd.tolist(),
+            "t": last.t,
+            "q": last.q.tolist(),
+            "qd": last.qd.tolist(),
             "braked": braked,
             "brake_reason": reason,
             "clock": clock,
-            **fb.counters,
+            **last.counters,
         }
-        if frame is not None:
-            msg["frame"] = {
-                "t": [f.t for f in frame],
-                "q": [f.q.tolist() for f in frame],
-                "qd": [f.qd.tolist() for f in frame],
-            }
-        if self.rack is not None:
-            p, R = self.rack.sync_pose
-            msg["true_position"] = p.tolist()
-            msg["true_rotation"] = R.ravel().tolist()
-        fault = fault or fb.fault
+        frame: dict[str, Any] = {"t": t.tolist(), "q": q.tolist(), "qd": qd.tolist()}
+        if poses:
+            # the simulation's ground truth, for tests: a real drive cannot know it
+            msg["true_position"] = poses[-1][0].tolist()
+            msg["true_rotation"] = poses[-1][1].ravel().tolist()
+            frame["true_position"] = [p.tolist() for p, _R in poses]
+            frame["true_rotation"] = [R.ravel().tolist() for _p, R in poses]
+        fault = next((f.fault for f in fbs if f.fault is not None), None)
         if fault is not None:
             msg["drive_fault"] = fault.to_dict()
         self._last_msg = msg
-        self._pub.put(encode_measured(msg, fb.q, fb.qd))
+        self._pub.put(encode_measured({**msg, "frame": frame}, q, qd))
 
     def _alive(self) -> None:
         """While time stands still (under the lock): repeat the last feedback, say we are
