@@ -148,8 +148,10 @@ class Cia402Master:
             ready = all(s in (State.SWITCHED_ON, State.OPERATION_ENABLED) for s in self._state)
             out = []
             for s in self._state:
-                if ready:
-                    out.append(ENABLE_OPERATION)  # all six in the same SYNC
+                if ready or s is State.OPERATION_ENABLED:
+                    # all six in the same SYNC; and one drive's fault does not disable the
+                    # others: they follow the service's stop
+                    out.append(ENABLE_OPERATION)
                 elif s is State.READY_TO_SWITCH_ON:
                     out.append(SWITCH_ON)
                 elif s is State.SWITCHED_ON:

@@ -187,9 +187,9 @@ class CanopenDrives:
     def _close_bus(self) -> None:
         self.bus.close()
         if self.rack is not None:
+            self.rack.close()
             if self.cfg.candump:
                 Path(self.cfg.candump).write_text("\n".join(self.rack.log_lines()) + "\n")
-            self.rack.close()
 
     def digest(self) -> str:
         with self._cond:
@@ -300,6 +300,7 @@ class CanopenDrives:
             "t": last.get("t", 0.0),
             "until": None if math.isinf(self._until) else self._until,
             "steps": self.master.k,
+            "period": self.timing.period,  # a runner's instants snap to this grid
             "feedback_sha256": self._hash.hexdigest(),
             "braked": last.get("braked", False),
             "brake_reason": last.get("brake_reason"),

@@ -98,8 +98,14 @@ class DeviceRack:
         self._thread.start()
 
     def close(self) -> None:
+        """Stop, after taking every frame already sent (a master's last words, such as
+        NMT pre-operational at Ctrl-C, are on the bus before it closes ours)."""
         self._stop.set()
         self._thread.join(timeout=2.0)
+        while (msg := self._bus.recv(timeout=0.0)) is not None:
+            if not (msg.is_error_frame or msg.is_remote_frame):
+                with self._lock:
+                    self._frame(msg.arbitration_id, bytes(msg.data))
         self._bus.shutdown()
 
     def inject(self, injection: Injection) -> None:
