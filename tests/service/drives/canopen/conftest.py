@@ -67,9 +67,10 @@ def make_bench(robot: Robot) -> Iterator[object]:
     def make(
         nodes: list[int] | None = None,
         overrides: dict[int, dict[tuple[int, int], int]] | None = None,
+        pdo_set: str = "basic",
     ) -> Bench:
         cfg = load_drives_config().with_channel("virtual", f"prrs-test-{next(_channels)}")
-        cfg = DrivesConfig(**{**cfg.__dict__, "sdo_timeout": 0.05})
+        cfg = DrivesConfig(**{**cfg.__dict__, "sdo_timeout": 0.05, "pdo_set": pdo_set})
         by_id = {e.node_id: e for e in cfg.drives}
         ids = nodes if nodes is not None else list(by_id)
         link = LockstepLink()

@@ -158,3 +158,31 @@ def test_a_node_dying_mid_move_is_a_fault_and_its_heartbeat_is_counted_lost(
     # its last heartbeat was at 0.1 s (one per 0.1 s; dead from 0.2 s): lost past 0.4 s
     lost = {round(f.t, 3): f.counters["heartbeat_lost"] for f in fbs}
     assert (lost[0.4], lost[0.404]) == (0, 1)
+
+
+def test_the_extended_pdo_set_reports_the_drives_own_velocity(make_bench: Any) -> None:
+    b = make_bench(pdo_set="extended")
+    m = started(b)
+    fbs = run(b, m, 60)
+    assert all(f.enabled for f in fbs)
+    # TPDO2 carries 0x606C: q̇ is the drive's, not a difference of positions
+    d = b.rack.drives[1]
+    assert fbs[-1].qd[0] == b.cfg.drives[0].scaling.metres_per_second(
+        struct.unpack_from("<i", [f for f in b.rack.frames if f.can_id == 0x281][-1].data)[0]
+    )
+    assert d.value(0x1A01, 1) == 0x606C0020 and d.value(0x1A01, 2) == 0x60F40020
+    assert d.value(0x1601, 1) == 0x60B10020
+
+
+def test_late_syncs_are_counted_and_three_in_a_row_are_a_fault(make_bench: Any) -> None:
+    b = make_bench()
+    m = started(b)
+    m.late_at.update({10, 11, 20, 21, 22})
+    fbs = run(b, m, 30)
+    assert fbs[15].counters["late_syncs"] == 2 and fbs[15].fault is None
+    faults = [f.fault for f in fbs if f.fault is not None]
+    assert len(faults) == 1 and (faults[0].kind, faults[0].node, faults[0].t) == (
+        "late_sync",
+        None,
+        0.088,
+    )
