@@ -83,7 +83,7 @@ class CycleFeedback:
     q: Array  # (6,) [m]
     qd: Array  # (6,) [m/s]
     statuswords: list[int]
-    enabled: bool  # all six operation enabled, following their targets
+    enabled: bool  # all six operation enabled and following, as their latest TPDOs say
     fault: DriveFault | None  # new in this cycle
     counters: dict[str, int] = field(default_factory=dict)
 
@@ -291,7 +291,10 @@ class Cia402Master:
                 self.fault = None
         if new is not None:
             log.warning("cycle %d: %s", k, new.describe())
-        return CycleFeedback(k, t, q, qd, list(self._status), self.enabled, new, self.counters())
+        # ``enabled`` in the feedback is what the drives last said: a TPDO or two lost does
+        # not make a drive disabled (the simulated plant does not brake for it either)
+        said = all(enabled(s) for s in self._status)
+        return CycleFeedback(k, t, q, qd, list(self._status), said, new, self.counters())
 
     def _fault(
         self,

@@ -152,6 +152,7 @@ class CanopenDrives:
         self._last_msg: dict[str, Any] = {}
         self._braked_by_service = False
         self.rejected = 0
+        self.failure: dict[str, Any] | None = None  # why the cycle stopped, if it did
         block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
         self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
         self._pub_alive = session.declare_publisher(self.keys["alive"])
@@ -301,6 +302,7 @@ class CanopenDrives:
             "until": None if math.isinf(self._until) else self._until,
             "steps": self.master.k,
             "period": self.timing.period,  # a runner's instants snap to this grid
+            "failed": self.failure,
             "feedback_sha256": self._hash.hexdigest(),
             "braked": last.get("braked", False),
             "brake_reason": last.get("brake_reason"),
@@ -369,10 +371,12 @@ class CanopenDrives:
                     k_end = self.master.k + len(plan)
                     self._buffer.drop_before(self.timing.torque_index(k_end - 1))
                 self._frame(plan)
-        except PrrsError as exc:
+        except PrrsError as exc:  # a run failure (a frame lost on a lossless bus): no retry
             log.error("the drive cycle stopped: %s", exc)
             with self._cond:
+                self.failure = exc.to_dict()
                 self._last_msg = {**self._last_msg, "braked": True, "brake_reason": exc.message}
+                self._until = -math.inf  # time stops here; a runner waiting is answered
                 self._cond.notify_all()
 
     def _frame(self, plan: list[tuple[np.ndarray, np.ndarray]]) -> None:
