@@ -104,6 +104,16 @@ def add_plant_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=0)
 
 
+def add_drives(p: argparse.ArgumentParser) -> None:
+    """``--drives`` and ``--drives-config``: which drive node runs beside the service."""
+    p.add_argument("--drives", choices=("sim", "canopen"), default="sim",
+                   help="sim (default): the MuJoCo plant as simulated drives; canopen: the "
+                   "CiA 402 master over CANopen with simulated CiA 402 drives on the same "
+                   "plant (docs/drives.md)")  # fmt: skip
+    p.add_argument("--drives-config", metavar="FILE",
+                   help="canopen: DRIVES.toml (default: the shipped one)")  # fmt: skip
+
+
 def plant_argv(args: argparse.Namespace) -> list[str]:
     """The flags of :func:`add_plant_args` again, for a ``prrs sim`` child process."""
     out = ["--mass-scale", repr(args.mass_scale), "--seed", str(args.seed)]

@@ -1,0 +1,22 @@
+"""Which drive node a stack starts (service/stack/drive_nodes.py)."""
+
+from __future__ import annotations
+
+import pytest
+
+from service.stack.drive_nodes import drive_node_argv
+
+
+def test_the_drive_nodes() -> None:
+    assert drive_node_argv("sim") == ["sim"]
+    assert drive_node_argv("canopen") == ["canopen", "--simulate"]
+    assert drive_node_argv("canopen", "d.toml") == [
+        "canopen", "--simulate", "--drives-config", "d.toml",
+    ]  # fmt: skip
+
+
+def test_unknown_drives_and_a_config_for_sim_are_refused() -> None:
+    with pytest.raises(ValueError, match="expected one of"):
+        drive_node_argv("ethercat")
+    with pytest.raises(ValueError, match="drives_config is for"):
+        drive_node_argv("sim", "d.toml")
