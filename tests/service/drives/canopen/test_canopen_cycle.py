@@ -8,6 +8,7 @@ from typing import Any
 
 import canopen
 import numpy as np
+import pytest
 
 from service.drives.canopen.bringup import BringUp
 from service.drives.canopen.master import Cia402Master, CycleFeedback
@@ -186,3 +187,15 @@ def test_late_syncs_are_counted_and_three_in_a_row_are_a_fault(make_bench: Any) 
         None,
         0.088,
     )
+
+
+@pytest.mark.parametrize(("state", "kind"), [("passive", "error_passive"), ("error", "bus_off")])
+def test_error_passive_and_bus_off_are_faults(make_bench: Any, state: str, kind: str) -> None:
+    b = make_bench()
+    m = started(b)
+    run(b, m, 5)
+    b.bus.state = lambda: state  # what python-can says of a real adapter in trouble
+    fbs = run(b, m, 3)
+    f = fbs[0].fault
+    assert f is not None and (f.kind, f.node, f.slider) == (kind, None, None)
+    assert f.describe() == f"{kind.replace('_', ' ')} on the bus"
