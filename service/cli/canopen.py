@@ -62,9 +62,8 @@ def cmd_canopen(args: argparse.Namespace) -> int:
             plant = plant_config_from_args(args, origin=0.0)  # the rack's plant starts at 0
             node = CanopenDrives(robot, session, args.robot_id, drives, cfg, plant)
             node.start()
-            print(f"CANopen drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
             try:
-                wait_for_signal()
+                wait_for_signal(f"CANopen drives for robot {args.robot_id} running; Ctrl-C to stop")
             finally:
                 node.close()  # disables the drives and sets them pre-operational
     except PrrsError as exc:

@@ -42,11 +42,14 @@ if TYPE_CHECKING:
 log = logging.getLogger("prrs.router")  # the router's (the service and the drives log their own)
 
 
-def wait_for_signal() -> None:
-    """Block until Ctrl-C or SIGTERM."""
+def wait_for_signal(announce: str | None = None) -> None:
+    """Block until Ctrl-C or SIGTERM; ``announce`` is printed once the handlers are in
+    place (a parent that signals on seeing it then ends the process cleanly)."""
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
+    if announce:
+        print(announce, flush=True)
     while not done.is_set():
         done.wait(0.5)
 

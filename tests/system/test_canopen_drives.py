@@ -5,6 +5,7 @@ Ctrl-C."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -50,3 +51,22 @@ def test_ctrl_c_disables_the_drives_and_sets_them_pre_operational(tmp_path: Path
     before = frames[last_sync - 6 : last_sync]
     assert [f.split("#")[0] for f in before] == ["201", "202", "203", "204", "205", "206"]
     assert all(f.split("#")[1].startswith("0000") for f in before)
+
+
+def test_check_through_the_command_line_reads_and_enables_nothing() -> None:
+    argv = [sys.executable, "-m", "service.cli", "canopen", "--simulate", "--check", "--json"]
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report["ok"] and [d["node_id"] for d in report["drives"]] == [1, 2, 3, 4, 5, 6]
+    assert {d["state"] for d in report["drives"]} == {"switch_on_disabled"}
+
+
+def test_a_bad_drives_file_names_the_field(tmp_path: Path) -> None:
+    bad = tmp_path / "drives.toml"
+    bad.write_text('[bus]\ninterface = "udp_multicast"\nchannel = "x"\n')
+    argv = [sys.executable, "-m", "service.cli", "canopen", "--simulate", "--check"]
+    out = subprocess.run([*argv, "--drives-config", str(bad)], capture_output=True, text=True,
+                         timeout=120, check=False)  # fmt: skip
+    assert out.returncode == 1
+    assert "bus.interface" in out.stdout and "motor: missing" in out.stdout
