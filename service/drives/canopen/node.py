@@ -46,8 +46,8 @@ from service.drives.canopen.lockstep_link import LockstepLink
 from service.drives.canopen.master import Cia402Master, CycleFeedback
 from service.drives.canopen.master_bus import MasterBus
 from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
-from service.drives.cia402.cycle import SetpointBuffer
-from service.drives.plant_drives import REENABLE_TOLERANCE, parse_setpoints
+from service.drives.canopen.setpoint_inbox import SetpointInbox
+from service.drives.plant_drives import parse_setpoints
 from service.protocol import (
     alive_who,
     decode_body,
@@ -80,15 +80,6 @@ class CanopenNodeConfig:
     start: Pose | None = None
     candump: str | None = None  # write every frame candump-style here at the end
     injections: tuple[Injection, ...] = field(default_factory=tuple)
-
-
-@dataclass(frozen=True)
-class _Switch:
-    """A brake or a re-enable, in force from the first SYNC at or after ``t``."""
-
-    t: float
-    brake: bool
-    hold: np.ndarray | None  # the hold position of a re-enabling batch
 
 
 class CanopenDrives:
@@ -143,14 +134,12 @@ class CanopenDrives:
         self.master.enable()
         self._cond = threading.Condition()
         self._stop = threading.Event()
-        self._buffer = SetpointBuffer(self.timing.dt)
-        self._switches: list[_Switch] = []
+        self._inbox = SetpointInbox(self.timing)
         self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
         self._heard_service: float | None = None
         self._hash = hashlib.sha256()
         self._last: CycleFeedback | None = None
         self._last_msg: dict[str, Any] = {}
-        self._braked_by_service = False
         self.rejected = 0
         self.failure: dict[str, Any] | None = None  # why the cycle stopped, if it did
         block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
@@ -207,13 +196,7 @@ class CanopenDrives:
             return
         with self._cond:
             self._heard_service = time.monotonic()
-            if len(batch.t):
-                t0 = float(batch.t[0])
-                if brake:
-                    self._switches.append(_Switch(t0, True, None))
-                elif float(np.abs(batch.qd).max()) == 0.0:
-                    self._switches.append(_Switch(t0, False, batch.q[0].copy()))
-                self._buffer.put(batch.t, batch.q, batch.tau_ff)
+            self._inbox.put(batch, brake)
             self._cond.notify_all()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -316,23 +299,18 @@ class CanopenDrives:
     def _next_t(self) -> float:
         return self.timing.sync_time(self.master.k)
 
-    def _apply_switches(self, t: float) -> None:
-        """Brakes and re-enables in force by SYNC time ``t`` (under the lock)."""
-        due = [s for s in self._switches if s.t <= t + 1e-9]
-        self._switches = [s for s in self._switches if s.t > t + 1e-9]
-        for s in due:
-            if s.brake and not self._braked_by_service:
-                self._braked_by_service = True
-                self.master.disable()
-                log.info("drives disabled at t = %.3f, as the service commands", t)
-            elif not s.brake and s.hold is not None and self._braked_by_service:
-                # only after the service's brake: a fault's stop ends in one, and the
-                # service's reset releases it with a hold where the drives stand
-                here = self._last.q if self._last is not None else s.hold
-                if np.abs(s.hold - here).max() <= REENABLE_TOLERANCE:
-                    self._braked_by_service = False
-                    self.master.enable()
-                    log.info("drives re-enabled at t = %.3f", t)
+    def _apply_switches(self) -> None:
+        """The service's brake or its release at the next SYNC (under the lock)."""
+        here = self._last.q if self._last is not None else None
+        if here is None:
+            return
+        change = self._inbox.switch(self.master.k, here)
+        if change is True:
+            self.master.disable()
+            log.info("drives disabled at t = %.3f, as the service commands", self._next_t())
+        elif change is False:
+            self.master.enable()  # after a fault: the fault reset first
+            log.info("drives re-enabled at t = %.3f", self._next_t())
 
     def _frame_plan(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
         """The setpoints of each cycle of the next frame when all of it may run now, else
@@ -345,11 +323,10 @@ class CanopenDrives:
         for j in range(k, end):
             if self.timing.sync_time(j) > self._until + 1e-9:
                 break
-            row = self._buffer.get(self.timing.target_index(j))
-            tau = self._buffer.get(self.timing.torque_index(j))
-            if row is None or tau is None:
+            setpoints = self._inbox.setpoints(j)
+            if setpoints is None:
                 return None
-            plan.append((row[0], tau[1]))
+            plan.append(setpoints)
         return plan or None
 
     def _run(self) -> None:
@@ -369,7 +346,7 @@ class CanopenDrives:
                             self._alive()
                         continue
                     k_end = self.master.k + len(plan)
-                    self._buffer.drop_before(self.timing.torque_index(k_end - 1))
+                    self._inbox.done_with(k_end - 1)
                 self._frame(plan)
         except PrrsError as exc:  # a run failure (a frame lost on a lossless bus): no retry
             log.error("the drive cycle stopped: %s", exc)
@@ -384,7 +361,7 @@ class CanopenDrives:
         fbs, poses = [], []
         for q, tau in plan:
             with self._cond:
-                self._apply_switches(self._next_t())
+                self._apply_switches()
             fbs.append(self.master.cycle(q, tau))
             if self.rack is not None:
                 poses.append(self.rack.sync_pose)
@@ -416,19 +393,18 @@ class CanopenDrives:
                     master.k = math.ceil(time.monotonic() / period)
                     t = self.timing.sync_time(master.k)
                 with self._cond:
-                    self._apply_switches(t)
-                    row = self._buffer.get(self.timing.target_index(master.k))
-                    trow = self._buffer.get(self.timing.torque_index(master.k))
-                    self._buffer.drop_before(self.timing.torque_index(master.k))
-                if row is not None and trow is not None:
-                    q, tau, starved_since = row[0], trow[1], None
+                    self._apply_switches()
+                    setpoints = self._inbox.setpoints(master.k)
+                    self._inbox.done_with(master.k)
+                if setpoints is not None:
+                    (q, tau), starved_since = setpoints, None
                 elif self._heard_service is not None:
                     starved_since = t if starved_since is None else starved_since
-                    if t - starved_since > self.cfg.watchdog and not self._braked_by_service:
+                    if t - starved_since > self.cfg.watchdog and not self._inbox.braked:
                         log.warning("no setpoints for %.3f s: the drives are disabled",
                                     t - starved_since)  # fmt: skip
                         with self._cond:
-                            self._braked_by_service = True
+                            self._inbox.braked = True  # until a hold where they stand
                             master.disable()
                 fb = master.cycle(q, tau)
                 frame.append(fb)
@@ -457,7 +433,7 @@ class CanopenDrives:
         reason = None
         if self.master.fault is not None:
             reason = self.master.fault.describe()
-        elif self._braked_by_service:
+        elif self._inbox.braked:
             reason = "commanded by the service after its fault stop"
         elif braked:
             reason = "the drives are not enabled"
@@ -489,9 +465,9 @@ class CanopenDrives:
         waiting_for_service = self._next_t() <= self._until + 1e-9
         if self._heard_service is not None and waiting_for_service:
             silent = time.monotonic() - self._heard_service
-            if silent > self.cfg.sim_timeout and not self._braked_by_service:
+            if silent > self.cfg.sim_timeout and not self._inbox.braked:
                 log.warning("no sign of the service for %.1f s: the drives are disabled", silent)
-                self._braked_by_service = True
+                self._inbox.braked = True  # until a hold where they stand
                 self.master.disable()
         if self._last_msg:
             repeat = {k: v for k, v in self._last_msg.items() if k != "drive_fault"}
