@@ -13,7 +13,8 @@ from service.cli.arguments import add_clock, add_networked, add_plant_args, add_
 #: ``--inject KIND:NODE@T[:CODE]``, for tests and demonstrations of supervision.
 INJECT_HELP = (
     "simulated drives: inject a fault, KIND:NODE@T[:CODE] with KIND die, fault (CODE the "
-    "0x603F error code, e.g. 0x7121), lose_tpdos (CODE how many); repeatable"
+    "0x603F error code, e.g. 0x7121), lose_tpdos (CODE how many), late_sync (NODE 0: "
+    "the SYNC at or after T counts as late); repeatable"
 )
 
 
@@ -24,8 +25,8 @@ def parse_injection(text: str) -> Any:
         kind, rest = text.split(":", 1)
         node, rest = rest.split("@", 1)
         at, _, code = rest.partition(":")
-        if kind not in INJECTIONS:
-            raise ValueError(f"kind {kind!r} is not one of {INJECTIONS}")
+        if kind not in (*INJECTIONS, "late_sync"):
+            raise ValueError(f"kind {kind!r} is not one of {(*INJECTIONS, 'late_sync')}")
         default = 0x1000 if kind == "fault" else 1
         return Injection(float(at), kind, int(node), int(code, 0) if code else default)
     except ValueError as exc:

@@ -118,7 +118,8 @@ class CanopenDrives:
             self.rack = DeviceRack(robot, devices, drives.channel, plant_config=plant_config,
                                    start=self.cfg.start, link=self.link, clock=wall)  # fmt: skip
             for inj in self.cfg.injections:
-                self.rack.inject(inj)
+                if inj.kind != "late_sync":  # the master's, below
+                    self.rack.inject(inj)
             self.rack.start()
         self.drives_cfg = drives
         self.timing = drives.timing
@@ -132,6 +133,9 @@ class CanopenDrives:
             self.bus, drives, [r.position for r in self.reports], link=self.link
         )
         self.master.enable()
+        for inj in self.cfg.injections:
+            if inj.kind == "late_sync":  # the SYNC at or after ``at`` counts as late
+                self.master.late_at.add(math.ceil(inj.at / self.timing.period - 1e-9))
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._inbox = SetpointInbox(self.timing)
