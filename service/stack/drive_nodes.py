@@ -4,6 +4,8 @@ simulated CiA 402 drives, driving the same plant)."""
 
 from __future__ import annotations
 
+import math
+
 #: ``--drives`` on ``prrs demo`` and ``prrs run``, ``drives=`` on the stack.
 DRIVES = ("sim", "canopen")
 
@@ -19,3 +21,9 @@ def drive_node_argv(drives: str, drives_config: str | None = None) -> list[str]:
         config = [] if drives_config is None else ["--drives-config", str(drives_config)]
         return ["canopen", "--simulate", *config]
     raise ValueError(f"drives: {drives!r}, expected one of {DRIVES}")
+
+
+def snapped(t: float, period: float) -> float:
+    """``t`` [s] on the drives' cycle grid: the first SYNC instant at or after it (a
+    runner's instants, so that the drives can stop exactly there)."""
+    return round(math.ceil(round(t, 9) / period - 1e-6) * period, 9)
