@@ -22,7 +22,13 @@ class ServiceConfig:
     # motion from rest this much later than the longest recent freeze (service.node.freezes)
     # (4 ms: with 50 clients' queries, 210 setpoints of 171 motions reached the drives
     # after their time)
-    sim_lookahead: float = 0.020  # sim clock: time waits for setpoints; a short lookahead
+    # Sim clock: time waits for setpoints. They go out this far ahead, refilled once less
+    # than ``sim_lookahead - sim_refill`` is left. That must reach two frames of the
+    # drives' feedback (2 x 20 ms), so that the drives can step a frame while the service
+    # takes the one before; less, and the two processes take turns. A request starts
+    # after what was sent (``SimClock.schedule_motion``), so about this long after it.
+    sim_lookahead: float = 0.045
+    sim_refill: float = 0.005
     tick: float = 0.020  # wall clock: the stream wakes at least this often without feedback
     rest_tick: float = 0.050  # wall clock, holding still with nothing planned: this often
     state_period: float = 0.020  # ~50 Hz state messages
