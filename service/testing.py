@@ -73,11 +73,16 @@ def sim_robot(
     robot_file: str | None = None,
     plant_args: Sequence[str] = (),
     serve_args: Sequence[str] = (),
+    drives: str = "sim",
+    drives_config: str | None = None,
 ) -> Iterator[SimRobot]:
     """A service and simulated drives on the simulated clock (see the module docstring);
-    everything is stopped when the block ends. Logs go to ``tmp``."""
+    everything is stopped when the block ends. Logs go to ``tmp``. ``drives="canopen"``:
+    the CiA 402 master over CANopen with simulated CiA 402 drives (``prrs canopen
+    --simulate``, ``drives_config`` its DRIVES.toml) in place of ``prrs sim``; time then
+    moves in its 4 ms cycles."""
     robot = SimRobot(tmp, robot_file=robot_file, sim_args=plant_args, serve_args=serve_args,
-                     record=True)  # fmt: skip
+                     record=True, drives=drives, drives_config=drives_config)  # fmt: skip
     try:
         yield robot
     finally:

@@ -22,6 +22,7 @@ import zenoh
 from control import inverse_kinematics, load_robot, matrix_from_rpy
 from service.cli.arguments import (
     add_clock,
+    add_drives,
     add_networked,
     add_plant_args,
     add_robot,
@@ -202,8 +203,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
     serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
     try:
-        with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args),
-                    serve_args=serve) as run:  # fmt: skip
+        with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args), serve_args=serve,
+                    drives=args.drives, drives_config=args.drives_config) as run:  # fmt: skip
             report = run_script(run, steps, robot)
     except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback
         print("prrs run: interrupted; every process it started is stopped", file=sys.stderr)
@@ -228,7 +229,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(ik_table(res, 1e-3, np.pi / 180))
     print()
     out = Path(args.out)
-    run = run_demo(robot, out, clock=args.clock)
+    run = run_demo(robot, out, clock=args.clock, drives=args.drives,
+                   drives_config=args.drives_config)  # fmt: skip
     results = run.results
     print()
     print(format_table(results))
@@ -285,6 +287,7 @@ def add_process_commands(sub: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="the report as JSON")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run's diagnostics")
+    add_drives(p)
     p.set_defaults(func=cmd_run, clock="sim")
     add_plant_args(p)
     add_networked(
@@ -296,4 +299,5 @@ def add_process_commands(sub: Any) -> None:
     p.add_argument("--clock", choices=("sim", "wall"), default="sim",
                    help="sim (default): the drives own time, exact on any machine; wall: real "
                    "time")  # fmt: skip
+    add_drives(p)
     p.set_defaults(func=cmd_demo)

@@ -17,6 +17,8 @@ import numpy as np
 from control.errors import PlanningFailedError, PrrsError
 from control.kinematics import forward_kinematics
 from service.node.context import NodeContext
+from service.node.drive_faults import CODE as DRIVE_FAULT
+from service.node.drive_faults import drive_fault_of
 from service.node.outcomes import GoalMonitor
 from service.node.stream import Stream
 from service.node.timeline import Segment
@@ -81,6 +83,10 @@ class Supervisor:
         braked = bool(msg.get("braked", False))
         with self.ctx.lock:
             self.feedback = (float(t[-1]), q[-1], qd[-1], self.ctx.now())
+            for m in observed or [msg]:  # a drive's own fault comes first: it says why
+                found = drive_fault_of(m)
+                if found is not None:
+                    self.fault_later(DRIVE_FAULT, found[0], **found[1])
             if self.stream.timeline is None:
                 self.stream.hold_here(q[-1])
                 if braked:  # e.g. a restart after the old service died mid-motion

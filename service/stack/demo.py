@@ -104,10 +104,19 @@ class DemoRun:
         return self.sim_time / self.wall_time if self.wall_time > 0 else float("inf")
 
 
-def run_demo(robot: Robot, out: Path, *, clock: str = "sim", settle: float = 0.5) -> DemoRun:
-    """Run the demo on the clock named ``clock`` ("sim" or "wall"); the recording goes to
-    ``out / "demo.rrd"``."""
-    return _DEMOS[clock](robot, out, settle)
+def run_demo(
+    robot: Robot,
+    out: Path,
+    *,
+    clock: str = "sim",
+    settle: float = 0.5,
+    drives: str = "sim",
+    drives_config: str | None = None,
+) -> DemoRun:
+    """Run the demo on the clock named ``clock`` ("sim" or "wall"), with the drive node
+    ``drives`` ("sim", or "canopen": the CiA 402 master over CANopen with simulated CiA 402
+    drives, ``drives_config`` its DRIVES.toml); the recording goes to ``out / "demo.rrd"``."""
+    return _DEMOS[clock](robot, out, settle, {"drives": drives, "drives_config": drives_config})
 
 
 def _result(
@@ -135,11 +144,11 @@ def _result(
     )
 
 
-def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
+def _run_on_sim_clock(robot: Robot, out: Path, settle: float, drives: dict[str, Any]) -> DemoRun:
     out.mkdir(parents=True, exist_ok=True)
     rrd = out / "demo.rrd"
     results = []
-    with SimRun(out / "logs", serve_args=("--rerun-save", str(rrd.resolve()))) as run:
+    with SimRun(out / "logs", serve_args=("--rerun-save", str(rrd.resolve())), **drives) as run:
         print(f"service and simulated drives on the simulated clock, robot id "
               f"{run.stack.robot_id}; recording to {rrd}")  # fmt: skip
         run.advance(settle)  # the drives come off their brakes and settle, as at power-up
@@ -158,14 +167,15 @@ def _run_on_sim_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
     return DemoRun(results, "sim", sim, wall)
 
 
-def _run_on_wall_clock(robot: Robot, out: Path, settle: float) -> DemoRun:
+def _run_on_wall_clock(robot: Robot, out: Path, settle: float, drives: dict[str, Any]) -> DemoRun:
     began = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
     endpoint = DEFAULT_ENDPOINT if _endpoint_free(DEFAULT_ENDPOINT) else None
     if endpoint is None:
         print(f"{DEFAULT_ENDPOINT} is busy (another prrs service?); using a free port")
     rrd = out / "demo.rrd"
-    stack = LocalStack(out / "logs", serve_args=("--rerun-save", str(rrd)), endpoint=endpoint)
+    stack = LocalStack(out / "logs", serve_args=("--rerun-save", str(rrd)), endpoint=endpoint,
+                       **drives)  # fmt: skip
     results = []
     try:
         print(f"service on {stack.endpoint}, robot id {stack.robot_id}; recording to {rrd}")

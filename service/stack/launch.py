@@ -32,6 +32,7 @@ from service.client import Client
 from service.network import make_config
 from service.protocol import decode, keys
 from service.realtime import die_with_parent
+from service.stack.drive_nodes import drive_node_argv
 
 
 class StackFailedError(PrrsError):
@@ -71,9 +72,14 @@ class LocalStack:
         router: bool = False,
         clock: str = "wall",
         record: bool = True,
+        drives: str = "sim",
+        drives_config: str | None = None,
     ):
         """``clock="sim"`` runs both on the simulated clock (the drives run freely unless
-        ``sim_args`` give ``--until``); ``record=False`` keeps no messages (long runs)."""
+        ``sim_args`` give ``--until``); ``record=False`` keeps no messages (long runs);
+        ``drives="canopen"`` runs ``prrs canopen --simulate`` (the CiA 402 master and
+        simulated CiA 402 drives, ``drives_config`` its DRIVES.toml) in place of
+        ``prrs sim``, with the same ``sim_args``."""
         self.tmp = tmp
         tmp.mkdir(parents=True, exist_ok=True)
         self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
@@ -85,6 +91,7 @@ class LocalStack:
         self.keys = keys(self.robot_id)
         self.clock, self.record = clock, record
         self.serve_args, self.sim_args = serve_args, sim_args
+        self.drive_node = drive_node_argv(drives, drives_config)  # checked before any start
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.cmd: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
@@ -181,8 +188,9 @@ class LocalStack:
         if which != "router":
             extra = ("--clock", self.clock, *extra)
         log = open(self.tmp / f"{which}.log", "ab")
+        command = self.drive_node if which == "sim" else [which]
         self.procs[which] = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", which, *self._id(which), *net, *extra],
+            [sys.executable, "-m", "service.cli", *command, *self._id(which), *net, *extra],
             preexec_fn=die_with_parent,
             stdout=log,
             stderr=subprocess.STDOUT,

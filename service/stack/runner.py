@@ -28,6 +28,7 @@ from control.errors import PrrsError
 from control.pose import Pose
 from control.robot import Robot
 from service.client import Client, ServiceTimeoutError
+from service.stack.drive_nodes import snapped
 from service.stack.launch import LocalStack
 from service.stack.script import Step
 
@@ -58,6 +59,8 @@ class SimRun:
         serve_args: Sequence[str] = (),
         record: bool = False,
         wall_timeout: float = 120.0,
+        drives: str = "sim",
+        drives_config: str | None = None,
     ) -> None:
         robot = ("--robot", robot_file) if robot_file else ()
         self.stack = LocalStack(
@@ -66,10 +69,15 @@ class SimRun:
             sim_args=(*robot, "--until", "0", *sim_args),
             clock="sim",
             record=record,
+            drives=drives,
+            drives_config=drives_config,
         )
         self.client: Client = self.stack.client
         self.wall_timeout = wall_timeout
         self.t = 0.0
+        # The drives' time grid (a CANopen master's cycle, 4 ms; the plant's 1 ms step):
+        # the runner's instants snap up to it, so that the drives can stop exactly there.
+        self.period = float(self.drives().get("period") or 1e-3)
         self.events: list[dict[str, Any]] = []
         self._seq = -1
 
@@ -108,6 +116,8 @@ class SimRun:
                 msg: dict[str, Any] = json.loads(reply.ok.payload.to_bytes())
                 if not msg.get("ok"):
                     raise RunError(f"the drives refused the budget: {msg.get('error')}")
+                if msg.get("failed"):  # a frame lost on a lossless bus: no retry
+                    raise RunError(f"the drives' cycle failed: {msg['failed']['message']}")
                 return msg
         raise RunError(f"no reply from the simulated drives; logs in {self.stack.tmp}")
 
@@ -117,8 +127,9 @@ class SimRun:
 
     def run_until(self, t: float) -> None:
         """Let simulated time run to ``t`` [s] and wait until the service has processed it.
-        Does nothing if time is already there."""
-        t = round(t, 9)
+        Does nothing if time is already there. ``t`` snaps up to the drives' time grid
+        (``period``)."""
+        t = snapped(t, self.period)
         if t <= self.t:
             return
         self.drives(until=t, wait=True)  # replies once the drives are there

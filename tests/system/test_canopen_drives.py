@@ -12,13 +12,96 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from control import load_robot
 from service.stack.launch import free_port
+from service.testing import SimRobot, sim_robot
 
 ROBOT = load_robot()
 HOME = list(ROBOT.home.position)
 OUT = [HOME[0], HOME[1] + 0.1, HOME[2]]
+
+
+def inject(robot: SimRobot, **body: Any) -> None:
+    """A fault for the simulated drives, at a simulated time (``{ns}/sim/run/inject``)."""
+    key = robot.keys["sim_run"] + "/inject"
+    for reply in robot.session.get(key, payload=json.dumps(body).encode(), timeout=10.0):
+        assert reply.ok is not None and json.loads(reply.ok.payload.to_bytes())["ok"]
+
+
+def test_a_move_through_the_bus_arrives(tmp_path: Path) -> None:
+    with sim_robot(tmp_path, drives="canopen") as robot:
+        move = robot.client.move(OUT)
+        end = robot.wait(move["motion_id"])
+        assert end["event"] == "motion_finished"
+        assert end["detail"]["position_error"] < 1e-5
+        robot.advance(0.2)
+        p, _R = robot.true_pose()
+        assert abs(p[1] - OUT[1]) < 1e-4
+        fb = robot.feedback()
+        assert np.allclose(np.diff(fb["t"]), 0.004)  # one sample per SYNC
+        report = robot.drives()
+        assert report["period"] == 0.004 and not report["braked"]
+        last = robot.stack.latest("feedback")
+        assert last is not None
+        assert (last["lost_frames"], last["late_syncs"], last["heartbeat_lost"]) == (0, 0, 0)
+
+
+def test_a_drive_fault_mid_move_stops_the_robot_and_reset_re_enables_all_six(
+    tmp_path: Path,
+) -> None:
+    with sim_robot(tmp_path, drives="canopen") as robot:
+        move = robot.client.move(OUT)
+        seq = robot.last_seq
+        inject(robot, at=move["starts_at"] + 0.2, kind="fault", node=3, code=0x7121)
+        fault = robot.wait_event("fault", since_seq=seq)
+        detail = fault["detail"]
+        assert detail["code"] == "drive_fault"
+        df = detail["drive_fault"]
+        assert (df["slider"], df["node"], df["error_code"], df["emcy"]) == (2, 3, 0x7121, True)
+        assert "slider 2" in detail["message"] and "node 3" in detail["message"]
+        assert "0x7121" in detail["message"]
+        stopped = robot.wait_event("stopped", since_seq=seq)
+        assert stopped["detail"]["brake"] is True
+        robot.advance(0.2)
+        drives = robot.drives()
+        assert drives["braked"]  # the service's brake after its fault stop
+        fb = robot.feedback()
+        assert np.abs(fb["qd"][-20:]).max() < 1e-3  # the robot stands still
+        assert robot.client.reset()["cleared"]["code"] == "drive_fault"
+        robot.advance(0.1)
+        assert not robot.drives()["braked"]  # fault reset, all six enabled again
+        home = robot.client.move(HOME)
+        end = robot.wait(home["motion_id"])
+        assert end["event"] == "motion_finished" and end["detail"]["position_error"] < 1e-5
+
+
+def test_a_node_dying_mid_move_is_a_fault_and_its_heartbeat_is_missed(tmp_path: Path) -> None:
+    with sim_robot(tmp_path, drives="canopen") as robot:
+        move = robot.client.move(OUT)
+        seq = robot.last_seq
+        inject(robot, at=move["starts_at"] + 0.1, kind="die", node=5)
+        fault = robot.wait_event("fault", since_seq=seq)
+        df = fault["detail"]["drive_fault"]
+        assert (df["kind"], df["slider"], df["node"]) == ("lost_frames", 4, 5)
+        robot.wait_event("stopped", since_seq=seq)
+        robot.advance(0.5)
+        last = robot.stack.latest("feedback")
+        assert last is not None and last["heartbeat_lost"] == 1 and last["lost_frames"] > 3
+
+
+def test_lost_tpdos_are_counted_and_a_few_are_no_fault(tmp_path: Path) -> None:
+    with sim_robot(tmp_path, drives="canopen") as robot:
+        move = robot.client.move(OUT)
+        inject(robot, at=move["starts_at"] + 0.1, kind="lose_tpdos", node=2, code=2)
+        end = robot.wait(move["motion_id"])
+        assert end["event"] == "motion_finished"
+        last = robot.stack.latest("feedback")
+        assert last is not None and last["lost_frames"] == 2
+        assert robot.client.status()["fault"] is None
 
 
 def test_ctrl_c_disables_the_drives_and_sets_them_pre_operational(tmp_path: Path) -> None:

@@ -73,9 +73,11 @@ class CanopenNodeConfig:
     sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
     watchdog: float = 0.02  # wall clock: the setpoints run out this long: disable
     frame_cycles: int = 5  # wall clock: cycles per feedback message (20 ms)
-    # Sim clock: cycles per feedback message (8 ms); the service keeps its setpoints 30 ms
-    # ahead, so the next frame is covered while the service takes this one.
-    sim_frame_cycles: int = 2
+    # Sim clock: cycles per feedback message (20 ms, as prrs sim's frames). The service
+    # keeps its setpoints 45 ms ahead (ServiceConfig.sim_lookahead): a frame and the next
+    # (their targets one cycle further still) are covered when the service takes the
+    # one before, so the two processes run side by side instead of taking turns.
+    sim_frame_cycles: int = 5
     until: float | None = None  # initial time budget [s]; None runs freely
     start: Pose | None = None
     candump: str | None = None  # write every frame candump-style here at the end
