@@ -69,11 +69,16 @@ def test_a_drive_fault_mid_move_stops_the_robot_and_reset_re_enables_all_six(
         robot.advance(0.2)
         drives = robot.drives()
         assert drives["braked"]  # the service's brake after its fault stop
+        # disable operation on the five (0x605C), the faulted one still in fault
+        states = drives["drive_states"]
+        assert states[2] == "fault" and states[:2] + states[3:] == ["switched_on"] * 5
         fb = robot.feedback()
         assert np.abs(fb["qd"][-20:]).max() < 1e-3  # the robot stands still
         assert robot.client.reset()["cleared"]["code"] == "drive_fault"
         robot.advance(0.1)
-        assert not robot.drives()["braked"]  # fault reset, all six enabled again
+        report = robot.drives()
+        assert not report["braked"]  # fault reset, all six enabled again
+        assert report["drive_states"] == ["operation_enabled"] * 6
         home = robot.client.move(HOME)
         end = robot.wait(home["motion_id"])
         assert end["event"] == "motion_finished" and end["detail"]["position_error"] < 1e-5

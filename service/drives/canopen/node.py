@@ -47,6 +47,7 @@ from service.drives.canopen.master import Cia402Master, CycleFeedback
 from service.drives.canopen.master_bus import MasterBus
 from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
 from service.drives.canopen.setpoint_inbox import SetpointInbox
+from service.drives.cia402.statemachine import state_of
 from service.drives.plant_drives import parse_setpoints
 from service.protocol import (
     alive_who,
@@ -292,6 +293,11 @@ class CanopenDrives:
             "steps": self.master.k,
             "period": self.timing.period,  # a runner's instants snap to this grid
             "failed": self.failure,
+            # each drive's CiA 402 state as its latest TPDO said (what 0x605C made of a brake)
+            "drive_states": [
+                st.value if st is not None else None
+                for st in (state_of(w) for w in (self._last.statuswords if self._last else []))
+            ],
             "feedback_sha256": self._hash.hexdigest(),
             "braked": last.get("braked", False),
             "brake_reason": last.get("brake_reason"),
