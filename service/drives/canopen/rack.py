@@ -42,7 +42,7 @@ class Injection:
     at: float  # [s] simulated time: at the first SYNC at or after it
     kind: str  # one of INJECTIONS
     node_id: int
-    code: int = ob.ERR_GENERIC  # "fault": the error code; "lose_tpdos": how many
+    code: int = 0  # "fault": the error code (0: 0x1000, generic); "lose_tpdos": how many (0: 1)
 
 
 @dataclass(frozen=True)
@@ -177,9 +177,9 @@ class DeviceRack:
             if inj.kind == "die":
                 d.dead = True
             elif inj.kind == "fault":
-                d.inject_fault(inj.code)
+                d.inject_fault(inj.code or ob.ERR_GENERIC)
             else:
-                d.lose_tpdos += inj.code
+                d.lose_tpdos += inj.code or 1
 
     def _sync(self) -> None:
         plant = self.plant
