@@ -159,6 +159,9 @@ class CanopenDrives:
         ]
         if self.cfg.clock == "sim":
             self._entities.append(session.declare_queryable(self.keys["sim_run"], self._on_run))
+            self._entities.append(
+                session.declare_queryable(self.keys["sim_reset"], self._on_reset)
+            )
         run = self._run if self.cfg.clock == "sim" else self._run_wall
         self._thread = threading.Thread(target=run, name="prrs-canopen", daemon=True)
 
@@ -255,6 +258,16 @@ class CanopenDrives:
             reply = self._report()
         with query:
             query.reply(self.keys["sim_run"], encode_reply(reply))
+
+    def _on_reset(self, query: zenoh.Query) -> None:
+        """``{ns}/sim/reset`` is not for a bus of drives: refused with a reason, at once
+        (a runner would otherwise wait for a reply that never comes)."""
+        err = InvalidRequestError(
+            "prrs canopen cannot start a new world on a running bus: start a new stack",
+            field="sim/reset",
+        )
+        with query:
+            query.reply(self.keys["sim_reset"], encode_reply(error_reply(err)))
 
     def _on_inject(self, query: zenoh.Query) -> None:
         """A fault injected into the simulated drives (tests): ``{"at": T, "kind": KIND,
