@@ -158,3 +158,20 @@ def test_a_bad_drives_file_names_the_field(tmp_path: Path) -> None:
                          timeout=120, check=False)  # fmt: skip
     assert out.returncode == 1
     assert "bus.interface" in out.stdout and "motor: missing" in out.stdout
+
+
+def test_a_new_world_brings_the_drives_up_anew_at_home(tmp_path: Path) -> None:
+    with sim_robot(tmp_path, drives="canopen") as robot:
+        inject(robot, at=0.3, kind="die", node=4)  # the old world's: gone with it
+        move = robot.client.move(OUT)
+        robot.wait_event("fault", since_seq=robot.last_seq)
+        robot.reset_world()
+        assert robot.t0 == robot.t and robot.t0 == int(robot.t0) and robot.t0 >= 1.0
+        report = robot.drives()
+        assert report["origin"] == robot.t0 and report["drive_states"] == ["operation_enabled"] * 6
+        p, _R = robot.true_pose()
+        assert np.allclose(p, HOME, atol=1e-6)
+        assert robot.client.status()["fault"] is None
+        move = robot.client.move(OUT)
+        end = robot.wait(move["motion_id"])
+        assert end["event"] == "motion_finished" and end["detail"]["position_error"] < 1e-5

@@ -98,10 +98,11 @@ class Cia402Master:
         initial_counts: list[int],
         *,
         link: LockstepLink | None = None,
+        first_sync: int = 0,
     ) -> None:
         self.bus, self.cfg, self.link = bus, config, link
         self.timing = config.timing
-        self.k = 0
+        self.k = first_sync
         self.wanted = State.SWITCHED_ON
         self.fault: DriveFault | None = None
         self.late_at: set[int] = set()  # injected late SYNCs (simulation)

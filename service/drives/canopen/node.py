@@ -149,6 +149,8 @@ class CanopenDrives:
         self._last_msg: dict[str, Any] = {}
         self.rejected = 0
         self.failure: dict[str, Any] | None = None  # why the cycle stopped, if it did
+        self._reset_asked = self._reset_done = 0  # new worlds asked for, and made
+        self._origin = 0.0  # where this world's time began
         block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
         self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
         self._pub_alive = session.declare_publisher(self.keys["alive"])
@@ -159,9 +161,7 @@ class CanopenDrives:
         ]
         if self.cfg.clock == "sim":
             self._entities.append(session.declare_queryable(self.keys["sim_run"], self._on_run))
-            self._entities.append(
-                session.declare_queryable(self.keys["sim_reset"], self._on_reset)
-            )
+            self._entities.append(session.declare_queryable(self.keys["sim_reset"], self._on_reset))
         run = self._run if self.cfg.clock == "sim" else self._run_wall
         self._thread = threading.Thread(target=run, name="prrs-canopen", daemon=True)
 
@@ -260,14 +260,49 @@ class CanopenDrives:
             query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _on_reset(self, query: zenoh.Query) -> None:
-        """``{ns}/sim/reset`` is not for a bus of drives: refused with a reason, at once
-        (a runner would otherwise wait for a reply that never comes)."""
-        err = InvalidRequestError(
-            "prrs canopen cannot start a new world on a running bus: start a new stack",
-            field="sim/reset",
-        )
+        """``{}``: a new world at the next whole second (``{ns}/sim/reset``, as ``prrs sim``
+        has it): the plant at its start pose at rest, the drives powered off and on and
+        brought up anew, the setpoints dropped, the hash restarted. The cycle's thread
+        does it between frames; the reply is the new world's report."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            if decode_body(raw) != {}:
+                raise InvalidRequestError("expected {} (sim/reset takes no settings)",
+                                          field="body")  # fmt: skip
+            with self._cond:
+                self._reset_asked += 1
+                asked = self._reset_asked
+                self._cond.notify_all()
+                if not self._cond.wait_for(lambda: self._reset_done >= asked, 30.0):
+                    raise InvalidRequestError("the drives did not start a new world in 30 s")
+                reply = self._report()
+        except PrrsError as exc:
+            reply = error_reply(exc)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/reset query failed")
+            reply = internal_error_reply(exc)
         with query:
-            query.reply(self.keys["sim_reset"], encode_reply(error_reply(err)))
+            query.reply(self.keys["sim_reset"], encode_reply(reply))
+
+    def _new_world(self) -> None:
+        """On the cycle's thread, between frames (see :meth:`_on_reset`)."""
+        assert self.rack is not None and self._last is not None
+        origin = math.floor(self._last.t + 1e-9) + 1.0
+        k0 = round(origin / self.timing.period)
+        self.rack.new_world(self.cfg.start or self.robot.home, origin, k0)
+        self.reports = BringUp(self.bus, self.drives_cfg, self.robot).run()
+        with self._cond:
+            self.master = Cia402Master(self.bus, self.drives_cfg,
+                                       [r.position for r in self.reports], link=self.link,
+                                       first_sync=k0)  # fmt: skip
+            self.master.enable()
+            self._inbox = SetpointInbox(self.timing)
+            self._hash = hashlib.sha256()
+            self._origin = origin
+        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+        q0 = np.array([e.scaling.metres(r.position) for e, r in pairs])
+        self._frame([(q0, np.zeros(6))], world_reset=True)  # enabled where they stand
+        log.info("a new world at t = %.3f", origin)
 
     def _on_inject(self, query: zenoh.Query) -> None:
         """A fault injected into the simulated drives (tests): ``{"at": T, "kind": KIND,
@@ -302,6 +337,7 @@ class CanopenDrives:
             "ok": True,
             "clock": "sim",
             "t": last.get("t", 0.0),
+            "origin": self._origin,
             "until": None if math.isinf(self._until) else self._until,
             "steps": self.master.k,
             "period": self.timing.period,  # a runner's instants snap to this grid
@@ -363,6 +399,14 @@ class CanopenDrives:
             last_alive = time.monotonic()
             while not self._stop.is_set():
                 with self._cond:
+                    reset = self._reset_asked > self._reset_done
+                if reset:
+                    self._new_world()
+                    with self._cond:
+                        self._reset_done = self._reset_asked
+                        self._cond.notify_all()
+                    continue
+                with self._cond:
                     plan = self._frame_plan()
                     if plan is None:
                         waited = self._cond.wait(ALIVE_PERIOD)
@@ -381,8 +425,11 @@ class CanopenDrives:
                 self._until = -math.inf  # time stops here; a runner waiting is answered
                 self._cond.notify_all()
 
-    def _frame(self, plan: list[tuple[np.ndarray, np.ndarray]]) -> None:
-        """The cycles of one frame, then its feedback message."""
+    def _frame(
+        self, plan: list[tuple[np.ndarray, np.ndarray]], *, world_reset: bool = False
+    ) -> None:
+        """The cycles of one frame, then its feedback message (``world_reset``: the first
+        of a new world, said once)."""
         fbs, poses = [], []
         for q, tau in plan:
             with self._cond:
@@ -392,7 +439,7 @@ class CanopenDrives:
                 poses.append(self.rack.sync_pose)
         with self._cond:
             self._last = fbs[-1]
-            self._publish(fbs, poses, "sim")
+            self._publish(fbs, poses, "sim", world_reset=world_reset)
             self._cond.notify_all()  # for a runner waiting for its budget
 
     def _run_wall(self) -> None:
@@ -444,7 +491,12 @@ class CanopenDrives:
             log.error("the drive cycle stopped: %s", exc)
 
     def _publish(
-        self, fbs: list[CycleFeedback], poses: list[tuple[np.ndarray, np.ndarray]], clock: str
+        self,
+        fbs: list[CycleFeedback],
+        poses: list[tuple[np.ndarray, np.ndarray]],
+        clock: str,
+        *,
+        world_reset: bool = False,
     ) -> None:
         """One frame: its cycles' samples in ``frame`` (with the plant's true pose when the
         drives are simulated), the last of them in ``t``, ``q``, ``qd``; each sample folded
@@ -481,8 +533,9 @@ class CanopenDrives:
         fault = next((f.fault for f in fbs if f.fault is not None), None)
         if fault is not None:
             msg["drive_fault"] = fault.to_dict()
-        self._last_msg = msg
-        self._pub.put(encode_measured({**msg, "frame": frame}, q, qd))
+        self._last_msg = msg  # its repeats do not say world_reset
+        marks = {"world_reset": True} if world_reset else {}
+        self._pub.put(encode_measured({**msg, **marks, "frame": frame}, q, qd))
 
     def _alive(self) -> None:
         """While time stands still (under the lock): repeat the last feedback, say we are

@@ -116,6 +116,21 @@ class DeviceRack:
         with self._lock:
             self._injections.append(injection)
 
+    def new_world(self, start: Pose, t0: float, sync: int) -> None:
+        """A new world (``{ns}/sim/reset``): the plant at ``start`` at rest at time ``t0``,
+        every drive powered off and on again (the master brings them up anew), nothing
+        injected; the next SYNC is number ``sync``."""
+        with self._lock:
+            self._injections = []
+            self.plant.reset(start, t0=t0)
+            self.plant.brake("the drives are not enabled")
+            for d in self.drives.values():
+                d.dead, d.lose_tpdos, d.persistent_fault = False, 0, None
+                d.reset()
+            self._sense()
+            self.sync_pose = self.plant.pose()
+            self.syncs = sync
+
     def log_lines(self, channel: str = "vcan0") -> list[str]:
         with self._lock:
             return [f.candump(channel) for f in self.frames]
