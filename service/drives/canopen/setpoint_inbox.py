@@ -2,10 +2,11 @@
 the brake and its release as switches in force from a SYNC on.
 
 A batch with ``"brake": true`` (the service's fault stop has ended) disables the drives
-from the first SYNC at or after its first sample; a batch that holds still re-enables
-them there, if they are disabled and it holds within ``REENABLE_TOLERANCE`` of where
-they stand. Switches count by the batch's own time, never by when it arrived, so on the
-simulated clock a run does the same whatever the messages' timing.
+from the first SYNC at or after its first sample; a batch that starts at rest re-enables
+them there, if they are disabled and it starts within ``REENABLE_TOLERANCE`` of where
+they stand (as :mod:`service.drives.plant_drives` has it). Switches count by the
+batch's own time, never by when it arrived, so on the simulated clock a run does the
+same whatever the messages' timing.
 """
 
 from __future__ import annotations
@@ -44,7 +45,9 @@ class SetpointInbox:
         t0 = float(batch.t[0])
         if brake:
             self._switches.append(Switch(t0, True, None))
-        elif float(np.abs(batch.qd).max()) == 0.0:
+        elif float(np.abs(batch.qd[0]).max()) == 0.0:
+            # A batch that starts at rest where the drives stand releases the brake; what
+            # follows in it (a move planned right after the reset) plays on from there.
             self._switches.append(Switch(t0, False, batch.q[0].copy()))
         self.buffer.put(batch.t, batch.q, batch.tau_ff)
 

@@ -51,3 +51,13 @@ def test_a_hold_without_a_brake_changes_nothing() -> None:
     box = SetpointInbox(CycleTiming())
     box.put(batch(0.0, 4, HERE), brake=False)
     assert box.switch(0, HERE) is None and not box.braked
+
+
+def test_a_batch_that_starts_at_rest_releases_the_brake_whatever_follows() -> None:
+    box = SetpointInbox(CycleTiming())
+    box.put(batch(0.0, 4, HERE), brake=True)
+    assert box.switch(0, HERE) is True
+    start = batch(0.004, 8, HERE, moving=True)
+    start.qd[0] = 0.0  # the hold where they stand, then a move in the same batch
+    box.put(start, brake=False)
+    assert box.switch(1, HERE) is False and not box.braked
