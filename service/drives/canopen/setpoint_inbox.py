@@ -43,6 +43,9 @@ class SetpointInbox:
         if not len(batch.t):
             return
         t0 = float(batch.t[0])
+        # A batch supersedes what was sent for its time on (a reset's hold replaces the
+        # braked batches already sent ahead): their switches too.
+        self._switches = [s for s in self._switches if s.t < t0 - 1e-9]
         if brake:
             self._switches.append(Switch(t0, True, None))
         elif float(np.abs(batch.qd[0]).max()) == 0.0:

@@ -61,3 +61,14 @@ def test_a_batch_that_starts_at_rest_releases_the_brake_whatever_follows() -> No
     start.qd[0] = 0.0  # the hold where they stand, then a move in the same batch
     box.put(start, brake=False)
     assert box.switch(1, HERE) is False and not box.braked
+
+
+def test_a_batch_supersedes_the_switches_of_what_it_replaces() -> None:
+    box = SetpointInbox(CycleTiming())
+    box.put(batch(0.0, 4, HERE), brake=True)
+    assert box.switch(0, HERE) is True
+    box.put(batch(0.004, 6, HERE), brake=True)  # braked batches sent ahead, to 15 ms
+    box.put(batch(0.010, 6, HERE), brake=True)
+    box.put(batch(0.006, 12, HERE), brake=False)  # the reset's hold replaces them from 6 ms
+    assert box.switch(2, HERE) is False  # released at 8 ms
+    assert box.switch(3, HERE) is None and not box.braked  # no stale brake at 12 ms
