@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from collections.abc import Callable
 from typing import Any
 
 from service.cli.arguments import add_clock, add_networked, add_plant_args, add_robot
@@ -106,9 +107,8 @@ def _check(args: argparse.Namespace, robot: Any, drives: Any) -> int:
     return 0
 
 
-def add_canopen_command(sub: Any) -> None:
-    p = add_networked(sub, "canopen", "the CiA 402 master over CANopen as the drive node",
-                      cmd_canopen)  # fmt: skip
+def _canopen_args(p: argparse.ArgumentParser) -> None:
+    add_networked(p, cmd_canopen)
     add_robot(p)
     add_clock(p, default="sim")
     p.add_argument("--drives-config", metavar="FILE",
@@ -125,3 +125,7 @@ def add_canopen_command(sub: Any) -> None:
     p.add_argument("--inject", type=parse_injection, action="append", metavar="SPEC",
                    help=INJECT_HELP)  # fmt: skip
     add_plant_args(p)
+
+
+#: The command's arguments (its help: :data:`service.cli.COMMANDS`).
+ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], object]] = {"canopen": _canopen_args}
