@@ -135,6 +135,13 @@ class Clock(ABC):
         """Whether setpoints may go out now."""
         return True
 
+    def supersedes_sent(self) -> bool:
+        """Whether a new hold (a reset taking over from braked drives) replaces the
+        setpoints already sent from now on (the wall clock: at once), or starts after them
+        (the simulated clock: the drives may have played them already, and what they
+        played must not depend on when the hold arrived)."""
+        return True
+
     @abstractmethod
     def heard_drives(self) -> None:
         """A sign of life from the drives (a feedback or a liveness message)."""
@@ -341,6 +348,9 @@ class SimClock(Clock):
 
     def may_send(self) -> bool:
         return self.held == 0
+
+    def supersedes_sent(self) -> bool:
+        return False
 
     def heard_drives(self) -> None:
         self._heard = time.monotonic()

@@ -180,7 +180,11 @@ class Commands:
             if sup.drives_braked and fb is not None:
                 # Braked drives stand wherever the brake caught them and take no setpoint
                 # that does not hold them there: take over from where they stand.
-                self.stream.hold_here(fb[1])
+                # On the simulated clock the hold starts after the braked setpoints already
+                # sent: replacing them raced the drives, which may have played them once a
+                # runner raised their budget (1 run in 4 re-enabled a cycle later, and its
+                # hash differed).
+                self.stream.hold_here(fb[1], after_sent=not ctx.clock.supersedes_sent())
         ctx.emit("fault_cleared", None, fault=cleared)
         return {"ok": True, "cleared": cleared}
 

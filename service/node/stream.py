@@ -59,16 +59,17 @@ class Stream:
         self.guard.rewind(None)
         self._pose_estimate = None
 
-    def hold_here(self, q: np.ndarray) -> None:
+    def hold_here(self, q: np.ndarray, *, after_sent: bool = False) -> None:
         """Hold where the sliders ``q`` put the platform (forward kinematics), with nothing
         planned and nothing sent: at the first feedback, and when taking over from braked
-        drives."""
+        drives (``after_sent``: starting after the setpoints already sent, not now)."""
         robot, cfg = self.ctx.robot, self.ctx.cfg
         fk = forward_kinematics(robot, q, self._pose_estimate)
         self._pose_estimate = (fk.position, fk.rotation)
         hold = PlatformState(fk.position, fk.rotation, np.zeros(6), np.zeros(6))
         self.timeline = Timeline(robot, hold, cfg.dt, cfg.model)
-        self.sent_until = -math.inf  # nothing sent: send starts on time from now
+        if not after_sent:
+            self.sent_until = -math.inf  # nothing sent: send starts on time from now
         self.sent.clear()
         self.guard.rewind(None)
         log.info("holding at %s", fk.position)

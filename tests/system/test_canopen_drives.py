@@ -84,6 +84,29 @@ def test_a_drive_fault_mid_move_stops_the_robot_and_reset_re_enables_all_six(
         assert end["event"] == "motion_finished" and end["detail"]["position_error"] < 1e-5
 
 
+def fault_and_reset(robot: SimRobot) -> str:
+    """A drive fault mid-move, its stop and brake, reset, a move home: the hash."""
+    move = robot.client.move(OUT)
+    seq = robot.last_seq
+    inject(robot, at=move["starts_at"] + 0.2, kind="fault", node=3, code=0x7121)
+    robot.wait_event("stopped", since_seq=seq)
+    robot.advance(0.2)
+    robot.client.reset()
+    robot.advance(0.1)
+    home = robot.client.move(HOME)
+    assert robot.wait(home["motion_id"])["event"] == "motion_finished"
+    robot.advance(0.2)
+    return str(robot.drives()["feedback_sha256"])
+
+
+def test_a_fault_and_its_reset_give_the_same_numbers_every_run(tmp_path: Path) -> None:
+    hashes = []
+    for i in range(2):
+        with sim_robot(tmp_path / str(i), drives="canopen") as robot:
+            hashes.append(fault_and_reset(robot))
+    assert hashes[0] == hashes[1]
+
+
 def test_a_node_dying_mid_move_is_a_fault_and_its_heartbeat_is_missed(tmp_path: Path) -> None:
     with sim_robot(tmp_path, drives="canopen") as robot:
         move = robot.client.move(OUT)
