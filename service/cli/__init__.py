@@ -48,8 +48,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("offline", "summary of a recording of `prrs serve --rerun-save`"),
     "serve": ("processes", "run the motion service"),
     "sim": ("processes", "run the MuJoCo plant as simulated drives"),
-    "canopen": ("canopen", "the CiA 402 master over CANopen as the drive node; --simulate: "
-                "simulated CiA 402 drives"),
+    "canopen": ("canopen", "the CiA 402 master over CANopen (--simulate: simulated drives)"),
     "run": ("processes", "run a script headless on the simulated clock"),
     "router": ("processes", "a zenoh router (TLS, authentication, access control: deploy/)"),
     "demo": ("processes", "the main demo: service, simulated robot, client, rerun"),
