@@ -25,6 +25,7 @@ nav:
   - Protocol: protocol.md
   - Clocks and drives: clocks.md
   - Execution tests: testing.md
+  - Real drives (CANopen): drives.md
   - Simulation: simulation.md
   - Diagnostics: diagnostics.md
   - Reliability: reliability.md

@@ -1,9 +1,10 @@
 """The ``prrs`` command line: ``prrs COMMAND [flags]`` (``python -m service.cli`` too).
 
-The commands come in three groups, one module each: :mod:`~service.cli.offline` (the robot
+The commands come in four groups, one module each: :mod:`~service.cli.offline` (the robot
 model and the planner, no service needed), :mod:`~service.cli.processes` (the service, the
-simulated drives, a router, headless runs, the demo) and :mod:`~service.cli.requests`
-(asking a running service). What they share is :mod:`~service.cli.arguments`.
+simulated drives, a router, headless runs, the demo), :mod:`~service.cli.canopen` (the
+CiA 402 master over CANopen) and :mod:`~service.cli.requests` (asking a running
+service). What they share is :mod:`~service.cli.arguments`.
 
 JSON in and out is SI (m, rad). ``--mm`` and ``--deg`` change only what a person types and
 the tables printed for people; ``--json`` output stays SI whatever the flags.
@@ -47,6 +48,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("offline", "summary of a recording of `prrs serve --rerun-save`"),
     "serve": ("processes", "run the motion service"),
     "sim": ("processes", "run the MuJoCo plant as simulated drives"),
+    "canopen": ("canopen", "the CiA 402 master over CANopen (--simulate: simulated drives)"),
     "run": ("processes", "run a script headless on the simulated clock"),
     "router": ("processes", "a zenoh router (TLS, authentication, access control: deploy/)"),
     "demo": ("processes", "the main demo: service, simulated robot, client, rerun"),

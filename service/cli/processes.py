@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from service.cli.arguments import (
     add_clock,
+    add_drives,
     add_networked,
     add_plant_args,
     add_robot,
@@ -42,10 +43,14 @@ if TYPE_CHECKING:
 log = logging.getLogger("prrs.router")  # the router's (the service and the drives log their own)
 
 
-def _wait_for_signal() -> None:
+def wait_for_signal(announce: str | None = None) -> None:
+    """Block until Ctrl-C or SIGTERM; ``announce`` is printed once the handlers are in
+    place (a parent that signals on seeing it then ends the process cleanly)."""
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
+    if announce:
+        print(announce, flush=True)
     while not done.is_set():
         done.wait(0.5)
 
@@ -94,7 +99,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             if recorder is not None:  # queued from the first message on; its writer
                 recorder.start()  # process starts once the stream runs (see diagnostics)
             print(f"prrs service for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
-            _wait_for_signal()
+            wait_for_signal()
             svc.close()
     finally:
         if recorder is not None:  # after the service: writes all it saw, completes the file
@@ -178,7 +183,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         freeze_heap()
         sim.start()
         print(f"simulated drives for robot {args.robot_id} running; Ctrl-C to stop", flush=True)
-        _wait_for_signal()
+        wait_for_signal()
         sim.close()
     return 0
 
@@ -214,7 +219,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     with open_session(conf) as session:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
         print(f"zenoh router {session.zid()} listening on {endpoints}", flush=True)
-        _wait_for_signal()
+        wait_for_signal()
     return 0
 
 
@@ -241,8 +246,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
     serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
     try:
-        with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args),
-                    serve_args=serve) as run:  # fmt: skip
+        with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args), serve_args=serve,
+                    drives=args.drives, drives_config=args.drives_config) as run:  # fmt: skip
             report = run_script(run, steps, _load_robot(None) if robot is None else robot)
     except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback
         print("prrs run: interrupted; every process it started is stopped", file=sys.stderr)
@@ -271,7 +276,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(ik_table(res, 1e-3, np.pi / 180))
     print()
     out = Path(args.out)
-    run = run_demo(robot, out, clock=args.clock)
+    run = run_demo(robot, out, clock=args.clock, drives=args.drives,
+                   drives_config=args.drives_config)  # fmt: skip
     results = run.results
     print()
     print(format_table(results))
@@ -332,6 +338,7 @@ def _run_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--json", action="store_true", help="the report as JSON")
     p.add_argument("--rerun-save", metavar="FILE.rrd", help="record the run's diagnostics")
+    add_drives(p)
     p.set_defaults(func=cmd_run, clock="sim")
     add_plant_args(p)
 
@@ -342,6 +349,7 @@ def _demo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=("sim", "wall"), default="sim",
                    help="sim (default): the drives own time, exact on any machine; wall: real "
                    "time")  # fmt: skip
+    add_drives(p)
     p.set_defaults(func=cmd_demo)
 
 

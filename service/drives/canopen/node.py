@@ -1,0 +1,553 @@
+"""``prrs canopen``: the CiA 402 master as the service's drive node.
+
+Towards the service it is a drive node like ``prrs sim``: it takes ``{ns}/cmd``,
+publishes ``{ns}/feedback`` (one sample per SYNC, stamped with the SYNC's time, in
+frames: ``sim_frame_cycles`` cycles a message on the simulated clock, ``frame_cycles``
+on the wall clock) and ``{ns}/alive``, and on the simulated clock hosts
+``{ns}/sim/run``. Towards the bus it is the master of :mod:`.bringup` and
+:mod:`.master`. With ``simulate`` the six drives are :mod:`.rack`'s simulated devices on
+a python-can ``virtual`` bus in this process; the master's code is the one that would
+talk to real drives.
+
+On the simulated clock the node hands out time in cycles, a frame at a time: a frame
+runs once the service's setpoints cover the position every one of its cycles latches
+(``t_k`` + lead) and the runner's budget has reached its cycles; frames end on a grid of
+cycles or at the budget, so where they end never depends on when messages arrived. The
+setpoints are taken at the SYNC instants. The service's brake (``"brake": true``)
+disables operation from the first SYNC at or after the batch that carries it; a batch
+that holds still where the drives stand re-enables them (after a fault: a fault reset
+first), all six in one SYNC. Every feedback sample (t, q, q̇ as float64) is folded into
+``feedback_sha256``, as ``prrs sim --clock sim`` does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from control.errors import InvalidRequestError, PrrsError, number_in_range
+from control.plant import PlantConfig
+from control.pose import Pose
+from control.robot import Robot
+from service.drives.canopen.bringup import BringUp, DriveReport
+from service.drives.canopen.config import DrivesConfig
+from service.drives.canopen.device import SimulatedDrive
+from service.drives.canopen.lockstep_link import LockstepLink
+from service.drives.canopen.master import Cia402Master, CycleFeedback
+from service.drives.canopen.master_bus import MasterBus
+from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
+from service.drives.canopen.setpoint_inbox import SetpointInbox
+from service.drives.cia402.statemachine import state_of
+from service.drives.plant_drives import parse_setpoints
+from service.protocol import (
+    alive_who,
+    decode_body,
+    encode,
+    encode_measured,
+    encode_reply,
+    error_reply,
+    internal_error_reply,
+    keys,
+)
+
+log = logging.getLogger("prrs.canopen")
+
+#: Wall-clock period of the liveness messages while time stands still [s].
+ALIVE_PERIOD = 0.5
+MAX_SIM_TIME = 1e6
+
+
+@dataclass(frozen=True)
+class CanopenNodeConfig:
+    clock: str = "sim"  # "sim": the node hands out time in cycles; "wall": real time
+    simulate: bool = True  # the simulated devices on a virtual bus
+    sim_timeout: float = 5.0  # [s] of wall time without a sign of the service: brake
+    watchdog: float = 0.02  # wall clock: the setpoints run out this long: disable
+    frame_cycles: int = 5  # wall clock: cycles per feedback message (20 ms)
+    # Sim clock: cycles per feedback message (20 ms, as prrs sim's frames). The service
+    # keeps its setpoints 45 ms ahead (ServiceConfig.sim_lookahead): a frame and the next
+    # (their targets one cycle further still) are covered when the service takes the
+    # one before, so the two processes run side by side instead of taking turns.
+    sim_frame_cycles: int = 5
+    until: float | None = None  # initial time budget [s]; None runs freely
+    start: Pose | None = None
+    candump: str | None = None  # write every frame candump-style here at the end
+    injections: tuple[Injection, ...] = field(default_factory=tuple)
+
+
+class CanopenDrives:
+    """See the module docstring. Construction brings the drives up (raises
+    :class:`~service.drives.canopen.errors.BringUpError`); :meth:`start` runs the cycle."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        session: zenoh.Session,
+        robot_id: str,
+        drives: DrivesConfig,
+        config: CanopenNodeConfig | None = None,
+        plant_config: PlantConfig | None = None,
+    ) -> None:
+        self.cfg = config or CanopenNodeConfig()
+        self.robot = robot
+        self.keys = keys(robot_id)
+        self.rack: DeviceRack | None = None
+        self.link: LockstepLink | None = None
+        if self.cfg.clock == "sim" and not self.cfg.simulate:
+            raise InvalidRequestError(
+                "the simulated clock needs the simulated drives (--simulate): real drives "
+                "run on the wall clock",
+                field="simulate",
+            )
+        if self.cfg.simulate:
+            # a channel of this process alone: python-can's virtual bus never leaves it
+            drives = drives.with_channel("virtual", f"prrs-canopen-{robot_id}-{os.getpid()}")
+            self.link = LockstepLink() if self.cfg.clock == "sim" else None
+            devices = [
+                SimulatedDrive(e.node_id, e.scaling, serial=0x5000 + e.node_id)
+                for e in drives.drives
+            ]
+            wall = time.monotonic if self.cfg.clock == "wall" else None
+            self.rack = DeviceRack(robot, devices, drives.channel, plant_config=plant_config,
+                                   start=self.cfg.start, link=self.link, clock=wall)  # fmt: skip
+            for inj in self.cfg.injections:
+                if inj.kind != "late_sync":  # the master's, below
+                    self.rack.inject(inj)
+            self.rack.start()
+        self.drives_cfg = drives
+        self.timing = drives.timing
+        self.bus = MasterBus(drives)
+        try:
+            self.reports: list[DriveReport] = BringUp(self.bus, drives, robot).run()
+        except PrrsError:
+            self._close_bus()
+            raise
+        self.master = Cia402Master(
+            self.bus, drives, [r.position for r in self.reports], link=self.link
+        )
+        self.master.enable()
+        for inj in self.cfg.injections:
+            if inj.kind == "late_sync":  # the SYNC at or after ``at`` counts as late
+                self.master.late_at.add(math.ceil(inj.at / self.timing.period - 1e-9))
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._inbox = SetpointInbox(self.timing)
+        self._until = math.inf if self.cfg.until is None else float(self.cfg.until)
+        self._heard_service: float | None = None
+        self._hash = hashlib.sha256()
+        self._last: CycleFeedback | None = None
+        self._last_msg: dict[str, Any] = {}
+        self.rejected = 0
+        self.failure: dict[str, Any] | None = None  # why the cycle stopped, if it did
+        self._reset_asked = self._reset_done = 0  # new worlds asked for, and made
+        self._origin = 0.0  # where this world's time began
+        block = zenoh.CongestionControl.BLOCK  # lockstep: a lost message would stop time
+        self._pub = session.declare_publisher(self.keys["feedback"], congestion_control=block)
+        self._pub_alive = session.declare_publisher(self.keys["alive"])
+        self._entities: list[Any] = [
+            session.declare_subscriber(self.keys["cmd"], self._on_cmd),
+            session.declare_subscriber(self.keys["alive"], self._on_alive),
+            session.declare_queryable(self.keys["sim_run"] + "/inject", self._on_inject),
+        ]
+        if self.cfg.clock == "sim":
+            self._entities.append(session.declare_queryable(self.keys["sim_run"], self._on_run))
+            self._entities.append(session.declare_queryable(self.keys["sim_reset"], self._on_reset))
+        run = self._run if self.cfg.clock == "sim" else self._run_wall
+        self._thread = threading.Thread(target=run, name="prrs-canopen", daemon=True)
+
+    # ---- lifecycle ---------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the cycle; disable the drives and set them pre-operational."""
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        self._thread.join(timeout=5.0)
+        for e in self._entities:
+            e.undeclare()
+        try:
+            self.master.shutdown()
+        except PrrsError as exc:
+            log.warning("shutting the drives down: %s", exc)
+        self._close_bus()
+
+    def _close_bus(self) -> None:
+        self.bus.close()
+        if self.rack is not None:
+            self.rack.close()
+            if self.cfg.candump:
+                Path(self.cfg.candump).write_text("\n".join(self.rack.log_lines()) + "\n")
+
+    def digest(self) -> str:
+        with self._cond:
+            return self._hash.hexdigest()
+
+    # ---- inputs ----------------------------------------------------------------------------
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        try:
+            batch, brake = parse_setpoints(sample.payload.to_bytes())
+        except (KeyError, TypeError, ValueError) as exc:
+            self.rejected += 1
+            log.warning("malformed setpoints ignored: %s", exc)
+            return
+        with self._cond:
+            self._heard_service = time.monotonic()
+            self._inbox.put(batch, brake)
+            self._cond.notify_all()
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if alive_who(sample.payload.to_bytes()) == "service":
+            with self._cond:
+                self._heard_service = time.monotonic()
+
+    def _on_run(self, query: zenoh.Query) -> None:
+        """The time budget, as ``prrs sim --clock sim``'s (docs/clocks.md)."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            body = decode_body(raw)
+            if not isinstance(body, dict) or set(body) - {"until", "wait"}:
+                raise InvalidRequestError(
+                    'expected {"until": T | null, "wait": bool} (all optional)', field="body"
+                )
+            if not isinstance(body.get("wait", False), bool):
+                raise InvalidRequestError("wait: expected true or false", field="wait")
+            with self._cond:
+                if "until" in body:
+                    until = body["until"]
+                    self._until = (
+                        math.inf
+                        if until is None
+                        else number_in_range(until, 0.0, MAX_SIM_TIME, "until", unit="s")
+                    )
+                    self._cond.notify_all()
+                reply = self._report()
+        except (PrrsError, ValueError) as exc:
+            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
+            reply = error_reply(err)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/run query failed")
+            reply = internal_error_reply(exc)
+        else:
+            if body.get("wait") and not math.isinf(self._until):
+                threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
+                return
+        with query:
+            query.reply(self.keys["sim_run"], encode_reply(reply))
+
+    def _reply_at_budget(self, query: zenoh.Query) -> None:
+        deadline = time.monotonic() + 60.0
+        with self._cond:
+            while self._next_t() <= self._until + 1e-9 and not self._stop.is_set():
+                if not self._cond.wait(min(1.0, deadline - time.monotonic())):
+                    if time.monotonic() >= deadline:
+                        break
+            reply = self._report()
+        with query:
+            query.reply(self.keys["sim_run"], encode_reply(reply))
+
+    def _on_reset(self, query: zenoh.Query) -> None:
+        """``{}``: a new world at the next whole second (``{ns}/sim/reset``, as ``prrs sim``
+        has it): the plant at its start pose at rest, the drives powered off and on and
+        brought up anew, the setpoints dropped, the hash restarted. The cycle's thread
+        does it between frames; the reply is the new world's report."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            if decode_body(raw) != {}:
+                raise InvalidRequestError("expected {} (sim/reset takes no settings)",
+                                          field="body")  # fmt: skip
+            with self._cond:
+                self._reset_asked += 1
+                asked = self._reset_asked
+                self._cond.notify_all()
+                if not self._cond.wait_for(lambda: self._reset_done >= asked, 30.0):
+                    raise InvalidRequestError("the drives did not start a new world in 30 s")
+                reply = self._report()
+        except PrrsError as exc:
+            reply = error_reply(exc)
+        except Exception as exc:  # a bug: answer it, keep the drives running
+            log.exception("sim/reset query failed")
+            reply = internal_error_reply(exc)
+        with query:
+            query.reply(self.keys["sim_reset"], encode_reply(reply))
+
+    def _new_world(self) -> None:
+        """On the cycle's thread, between frames (see :meth:`_on_reset`)."""
+        assert self.rack is not None and self._last is not None
+        origin = math.floor(self._last.t + 1e-9) + 1.0
+        k0 = round(origin / self.timing.period)
+        self.rack.new_world(self.cfg.start or self.robot.home, origin, k0)
+        self.reports = BringUp(self.bus, self.drives_cfg, self.robot).run()
+        with self._cond:
+            self.master = Cia402Master(self.bus, self.drives_cfg,
+                                       [r.position for r in self.reports], link=self.link,
+                                       first_sync=k0)  # fmt: skip
+            self.master.enable()
+            self._inbox = SetpointInbox(self.timing)
+            self._hash = hashlib.sha256()
+            self._origin = origin
+        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+        q0 = np.array([e.scaling.metres(r.position) for e, r in pairs])
+        self._frame([(q0, np.zeros(6))], world_reset=True)  # enabled where they stand
+        log.info("a new world at t = %.3f", origin)
+
+    def _on_inject(self, query: zenoh.Query) -> None:
+        """A fault injected into the simulated drives (tests): ``{"at": T, "kind": KIND,
+        "node": N, "code": C}``, KIND one of die, fault, lose_tpdos, late_sync."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            body = decode_body(raw)
+            if not isinstance(body, dict) or set(body) - {"at", "kind", "node", "code"}:
+                raise InvalidRequestError('expected {"at", "kind", "node", "code"}', field="body")
+            at = number_in_range(body.get("at", 0.0), 0.0, MAX_SIM_TIME, "at", unit="s")
+            kind = body.get("kind")
+            if kind == "late_sync":
+                with self._cond:
+                    self.master.late_at.add(math.ceil(at / self.timing.period - 1e-9))
+            elif kind in INJECTIONS and self.rack is not None:
+                code = body.get("code", 0x1000 if kind == "fault" else 1)
+                self.rack.inject(Injection(at, kind, int(body.get("node", 0)), int(code)))
+            else:
+                raise InvalidRequestError(
+                    f"kind: expected one of {[*INJECTIONS, 'late_sync']}", field="kind"
+                )
+            reply: dict[str, Any] = {"ok": True}
+        except (PrrsError, ValueError, TypeError) as exc:
+            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
+            reply = error_reply(err)
+        with query:
+            query.reply(self.keys["sim_run"] + "/inject", encode_reply(reply))
+
+    def _report(self) -> dict[str, Any]:
+        last = self._last_msg
+        return {
+            "ok": True,
+            "clock": "sim",
+            "t": last.get("t", 0.0),
+            "origin": self._origin,
+            "until": None if math.isinf(self._until) else self._until,
+            "steps": self.master.k,
+            "period": self.timing.period,  # a runner's instants snap to this grid
+            "failed": self.failure,
+            # each drive's CiA 402 state as its latest TPDO said (what 0x605C made of a brake)
+            "drive_states": [
+                st.value if st is not None else None
+                for st in (state_of(w) for w in (self._last.statuswords if self._last else []))
+            ],
+            "feedback_sha256": self._hash.hexdigest(),
+            "braked": last.get("braked", False),
+            "brake_reason": last.get("brake_reason"),
+            "true_position": last.get("true_position"),
+            "true_rotation": last.get("true_rotation"),
+            **self.master.counters(),
+        }
+
+    # ---- the cycle -------------------------------------------------------------------------
+
+    def _next_t(self) -> float:
+        return self.timing.sync_time(self.master.k)
+
+    def _apply_switches(self) -> None:
+        """The service's brake or its release at the next SYNC (under the lock)."""
+        here = self._last.q if self._last is not None else None
+        if here is None:
+            return
+        change = self._inbox.switch(self.master.k, here)
+        if change is True:
+            self.master.disable()
+            log.info("drives disabled at t = %.3f, as the service commands", self._next_t())
+        elif change is False:
+            self.master.enable()  # after a fault: the fault reset first
+            log.info("drives re-enabled at t = %.3f", self._next_t())
+
+    def _frame_plan(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """The setpoints of each cycle of the next frame when all of it may run now, else
+        None (under the lock): up to the next point of the frame grid or the budget,
+        whichever comes first, and only once the service's setpoints cover all of it, so
+        where frames end never depends on when messages arrived."""
+        k, per = self.master.k, self.cfg.sim_frame_cycles
+        end = (k // per + 1) * per  # the first cycle of the next frame
+        plan = []
+        for j in range(k, end):
+            if self.timing.sync_time(j) > self._until + 1e-9:
+                break
+            setpoints = self._inbox.setpoints(j)
+            if setpoints is None:
+                return None
+            plan.append(setpoints)
+        return plan or None
+
+    def _run(self) -> None:
+        """The simulated clock (see the module docstring)."""
+        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+        q0 = np.array([e.scaling.metres(r.position) for e, r in pairs])
+        try:
+            self._frame([(q0, np.zeros(6))])  # SYNC 0: enable where they stand, t = 0
+            last_alive = time.monotonic()
+            while not self._stop.is_set():
+                with self._cond:
+                    reset = self._reset_asked > self._reset_done
+                if reset:
+                    self._new_world()
+                    with self._cond:
+                        self._reset_done = self._reset_asked
+                        self._cond.notify_all()
+                    continue
+                with self._cond:
+                    plan = self._frame_plan()
+                    if plan is None:
+                        waited = self._cond.wait(ALIVE_PERIOD)
+                        if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
+                            last_alive = time.monotonic()
+                            self._alive()
+                        continue
+                    k_end = self.master.k + len(plan)
+                    self._inbox.done_with(k_end - 1)
+                self._frame(plan)
+        except PrrsError as exc:  # a run failure (a frame lost on a lossless bus): no retry
+            log.error("the drive cycle stopped: %s", exc)
+            with self._cond:
+                self.failure = exc.to_dict()
+                self._last_msg = {**self._last_msg, "braked": True, "brake_reason": exc.message}
+                self._until = -math.inf  # time stops here; a runner waiting is answered
+                self._cond.notify_all()
+
+    def _frame(
+        self, plan: list[tuple[np.ndarray, np.ndarray]], *, world_reset: bool = False
+    ) -> None:
+        """The cycles of one frame, then its feedback message (``world_reset``: the first
+        of a new world, said once)."""
+        fbs, poses = [], []
+        for q, tau in plan:
+            with self._cond:
+                self._apply_switches()
+            fbs.append(self.master.cycle(q, tau))
+            if self.rack is not None:
+                poses.append(self.rack.sync_pose)
+        with self._cond:
+            self._last = fbs[-1]
+            self._publish(fbs, poses, "sim", world_reset=world_reset)
+            self._cond.notify_all()  # for a runner waiting for its budget
+
+    def _run_wall(self) -> None:
+        """The wall clock: SYNC k at CLOCK_MONOTONIC t_k = k · period, the setpoints at
+        those instants from the service's buffer; the targets hold while it has none,
+        and the drives are disabled once it has had none for ``watchdog``."""
+        period, master = self.timing.period, self.master
+        master.k = math.ceil(time.monotonic() / period) + 1
+        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+        q = np.array([e.scaling.metres(r.position) for e, r in pairs])
+        tau = np.zeros(6)
+        frame: list[CycleFeedback] = []
+        poses: list[tuple[np.ndarray, np.ndarray]] = []
+        starved_since: float | None = None
+        try:
+            while not self._stop.is_set():
+                t = self.timing.sync_time(master.k)
+                # Slept, not spun: a spinning thread holds the GIL from the devices' thread
+                delay = t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -period:  # the host stood still: SYNC at the next instant
+                    master.k = math.ceil(time.monotonic() / period)
+                    t = self.timing.sync_time(master.k)
+                with self._cond:
+                    self._apply_switches()
+                    setpoints = self._inbox.setpoints(master.k)
+                    self._inbox.done_with(master.k)
+                if setpoints is not None:
+                    (q, tau), starved_since = setpoints, None
+                elif self._heard_service is not None:
+                    starved_since = t if starved_since is None else starved_since
+                    if t - starved_since > self.cfg.watchdog and not self._inbox.braked:
+                        log.warning("no setpoints for %.3f s: the drives are disabled",
+                                    t - starved_since)  # fmt: skip
+                        with self._cond:
+                            self._inbox.braked = True  # until a hold where they stand
+                            master.disable()
+                fb = master.cycle(q, tau)
+                frame.append(fb)
+                if self.rack is not None:
+                    poses.append(self.rack.sync_pose)
+                if len(frame) >= self.cfg.frame_cycles or fb.fault is not None:
+                    with self._cond:
+                        self._last = fb
+                        self._publish(frame, poses, "wall")
+                    frame, poses = [], []
+        except PrrsError as exc:
+            log.error("the drive cycle stopped: %s", exc)
+
+    def _publish(
+        self,
+        fbs: list[CycleFeedback],
+        poses: list[tuple[np.ndarray, np.ndarray]],
+        clock: str,
+        *,
+        world_reset: bool = False,
+    ) -> None:
+        """One frame: its cycles' samples in ``frame`` (with the plant's true pose when the
+        drives are simulated), the last of them in ``t``, ``q``, ``qd``; each sample folded
+        into the hash."""
+        t = np.array([f.t for f in fbs])
+        q = np.array([f.q for f in fbs])
+        qd = np.array([f.qd for f in fbs])
+        self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
+        last = fbs[-1]
+        braked = not last.enabled
+        reason = None
+        if self.master.fault is not None:
+            reason = self.master.fault.describe()
+        elif self._inbox.braked:
+            reason = "commanded by the service after its fault stop"
+        elif braked:
+            reason = "the drives are not enabled"
+        msg: dict[str, Any] = {
+            "t": last.t,
+            "q": last.q.tolist(),
+            "qd": last.qd.tolist(),
+            "braked": braked,
+            "brake_reason": reason,
+            "clock": clock,
+            **last.counters,
+        }
+        frame: dict[str, Any] = {"t": t.tolist(), "q": q.tolist(), "qd": qd.tolist()}
+        if poses:
+            # the simulation's ground truth, for tests: a real drive cannot know it
+            msg["true_position"] = poses[-1][0].tolist()
+            msg["true_rotation"] = poses[-1][1].ravel().tolist()
+            frame["true_position"] = [p.tolist() for p, _R in poses]
+            frame["true_rotation"] = [R.ravel().tolist() for _p, R in poses]
+        fault = next((f.fault for f in fbs if f.fault is not None), None)
+        if fault is not None:
+            msg["drive_fault"] = fault.to_dict()
+        self._last_msg = msg  # its repeats do not say world_reset
+        marks = {"world_reset": True} if world_reset else {}
+        self._pub.put(encode_measured({**msg, **marks, "frame": frame}, q, qd))
+
+    def _alive(self) -> None:
+        """While time stands still (under the lock): repeat the last feedback, say we are
+        alive, and disable the drives if the service has been silent too long."""
+        waiting_for_service = self._next_t() <= self._until + 1e-9
+        if self._heard_service is not None and waiting_for_service:
+            silent = time.monotonic() - self._heard_service
+            if silent > self.cfg.sim_timeout and not self._inbox.braked:
+                log.warning("no sign of the service for %.1f s: the drives are disabled", silent)
+                self._inbox.braked = True  # until a hold where they stand
+                self.master.disable()
+        if self._last_msg:
+            repeat = {k: v for k, v in self._last_msg.items() if k != "drive_fault"}
+            self._pub.put(encode({**repeat, "repeat": True}))
+        self._pub_alive.put(encode({"who": "drives", "t": self._last_msg.get("t", 0.0)}))
