@@ -4,8 +4,10 @@ what each process costs (CPU from /proc, resident memory).
     python -m benchmarks.bench_sim_clock [--runs 3] [--rerun] [--minutes M]
 
 Each run starts a fresh stack (`prrs serve --clock sim`, `prrs sim --clock sim`) through
-:class:`service.stack.runner.SimRun`, plays the demo's five motions (``--minutes M``: back and
-forth for M simulated minutes instead) and prints per run: simulated time, wall time,
+:class:`service.stack.runner.SimRun`, warms it up with one short path (the planner loads
+toppra with its first path: start-up, which ``bench_testing`` measures, not throughput),
+starts the world over (``reset_world``), plays the demo's five motions (``--minutes M``:
+back and forth for M simulated minutes instead) and prints per run: simulated time, wall time,
 their ratio (target ≥ 3 on this 2-vCPU machine, ≥ 1 under ``slow-host --cpus 0.5``), CPU
 seconds per simulated second of the service tree (with its planner processes) and of the
 drives, resident memory of the service and the drives processes (not their planner children) at
@@ -42,6 +44,23 @@ def _steps(minutes: float | None, robot_home: list[float]) -> list[dict[str, obj
     ]
 
 
+_HOME = load_robot().home.position
+#: One short path, played before the timed steps.
+_NEAR = [_HOME[0], _HOME[1] + 0.01, _HOME[2]]
+WARM_UP = parse_script(
+    {
+        "steps": [
+            {
+                "request": {
+                    "kind": "path",
+                    "waypoints": [{"position": list(_HOME)}, {"position": _NEAR}],
+                }
+            }
+        ]
+    }
+)
+
+
 def plant_alone(sim_time: float) -> float:
     """Wall seconds the plant needs for ``sim_time`` of holding still, in this process."""
     plant = MujocoPlant(load_robot())
@@ -66,6 +85,8 @@ def main() -> None:
         tmp = Path(tempfile.mkdtemp(prefix="bench_sim_clock_"))
         serve = ("--rerun-save", str(tmp / "run.rrd")) if args.rerun else ()
         with SimRun(tmp, serve_args=serve) as run:
+            run_script(run, WARM_UP, robot)
+            run.reset_world()
             pids = {w: p.pid for w, p in run.stack.procs.items()}
             before = {w: usage(pid) for w, pid in pids.items()}
             report = run_script(run, steps, robot)

@@ -115,7 +115,9 @@ def _warm_up_paths_meanwhile(robot: Robot, dt: float, model: str) -> None:
     threading.Thread(target=warm, name="prrs-warm-paths", daemon=True).start()
 
 
-def _initialize(robot: Robot, dt: float, model: str, nice: int, compiled: bool, warm: bool) -> None:
+def _initialize(
+    robot: Robot, dt: float, model: str, nice: int, compiled: bool, paths: bool, warm: bool
+) -> None:
     global _worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service's to handle (a restart from
     # a thread other than the main one starts the worker without children_ignore_sigint)
@@ -127,7 +129,7 @@ def _initialize(robot: Robot, dt: float, model: str, nice: int, compiled: bool, 
     if warm:  # spawned: a fresh interpreter (a forked worker is as warm as the service)
         warm_up(robot, dt=dt, model=model, paths=compiled)
     freeze_heap()
-    if not compiled:  # the simulated clock's workers start without the path planner
+    if paths and not compiled:  # the simulated clock's workers start without the path planner
         _warm_up_paths_meanwhile(robot, dt, model)
 
 
@@ -181,18 +183,21 @@ class PlannerProcess:
         model: str,
         nice: int = 0,
         compiled: bool | None = None,
+        paths: bool = False,
         fork: bool = False,
         wait: bool = True,
         max_wait: float = 0.12,
         cache_size: int = 256,
     ) -> None:
         """``compiled``: the worker's kernels (default: this process's, planner.fused).
+        ``paths``: a worker without the path planner warmed up (the numpy kernels') warms
+        it up while it waits for work; else the first path pays for it.
         ``fork``: fork the worker from this process, which must be warmed up
         (:func:`warm_up`) and have no thread but the main one; else spawn it, and it warms
         up itself. ``wait``: return once the worker is ready, else at once (any request
         queues behind its start-up; :meth:`wait_ready` waits)."""
         compiled = fused.available() if compiled is None else compiled
-        self._args = (robot, dt, model, nice, compiled)
+        self._args = (robot, dt, model, nice, compiled, paths)
         self._pool, self._ready = self._start(fork)
         if wait:
             self.wait_ready()
@@ -332,7 +337,12 @@ def start_planners(
     started and warmed up; ``fork`` as for :class:`PlannerProcess`."""
     # Spawned, both start at once; forked, the second once the first pool's threads are
     # idle, holding no lock.
-    motions = PlannerProcess(robot, dt=dt, model=model, compiled=compiled, fork=fork, wait=fork)
+    # Only the motions' worker warms the path planner up meanwhile: two at once took twice
+    # the spare cores (3 s of CPU) from the first seconds of a run, for checks that may
+    # never come.
+    motions = PlannerProcess(
+        robot, dt=dt, model=model, compiled=compiled, paths=True, fork=fork, wait=fork
+    )
     checks = PlannerProcess(
         robot, dt=dt, model=model, nice=5, compiled=compiled, fork=fork, wait=False
     )

@@ -367,8 +367,8 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
                 _outcome(open_rows.pop(mid), e, run.events)
 
     for step in steps:
-        if step.at is not None:
-            run.run_until(step.at)
+        if step.at is not None:  # from the start of the run: this world's origin
+            run.run_until(run.t0 + step.at)
         elif step.after is not None:
             run.run_until(prev_start + step.after)
         elif prev_motion is not None and prev_motion in open_rows:
@@ -428,7 +428,8 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
         or (r.outcome in ("replaced", "stopped") and r.motion_id in sent_by_script)
         for r in rows
     )
-    return RunReport(ok, float(drives["t"]), time.monotonic() - began,
+    sim_time = float(drives["t"]) - float(drives.get("origin", 0.0))  # since the origin
+    return RunReport(ok, sim_time, time.monotonic() - began,
                      drives["feedback_sha256"], rows, fault)  # fmt: skip
 
 
