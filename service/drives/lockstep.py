@@ -43,10 +43,11 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from control.errors import InvalidRequestError, PrrsError, number_in_range
+from control.errors import InvalidRequestError, PrrsError
 from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
+from service.drives.budget import parse_budget
 from service.drives.plant_drives import PlantDrives, parse_setpoints
 from service.protocol import (
     alive_who,
@@ -62,8 +63,6 @@ log = logging.getLogger("prrs.sim")
 
 #: Wall-clock period of the liveness messages while time stands still [s].
 ALIVE_PERIOD = 0.5
-#: The latest time budget a runner may give [s] (``null`` runs freely).
-MAX_SIM_TIME = 1e6
 
 
 @dataclass(frozen=True)
@@ -162,21 +161,10 @@ class LockstepDrives(PlantDrives):
         changes nothing; every reply reports where the drives are."""
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
-            body = decode_body(raw)
-            if not isinstance(body, dict) or set(body) - {"until", "wait"}:
-                raise InvalidRequestError(
-                    'expected {"until": T | null, "wait": bool} (all optional)', field="body"
-                )
-            if not isinstance(body.get("wait", False), bool):
-                raise InvalidRequestError("wait: expected true or false", field="wait")
+            budget = parse_budget(raw)
             with self._cond:
-                if "until" in body:
-                    until = body["until"]
-                    self._until = (
-                        math.inf
-                        if until is None
-                        else number_in_range(until, 0.0, MAX_SIM_TIME, "until", unit="s")
-                    )
+                if budget.until is not None:
+                    self._until = budget.until
                     self._cond.notify_all()
                 reply = self._report()
         except (PrrsError, ValueError) as exc:
@@ -186,7 +174,7 @@ class LockstepDrives(PlantDrives):
             log.exception("sim/run query failed")
             reply = internal_error_reply(exc)
         else:
-            if body.get("wait") and not math.isinf(self._until):
+            if budget.wait and not math.isinf(self._until):
                 # Not on zenoh's thread: it also delivers the setpoints time waits for.
                 threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
                 return

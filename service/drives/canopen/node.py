@@ -39,6 +39,7 @@ from control.errors import InvalidRequestError, PrrsError, number_in_range
 from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
+from service.drives.budget import MAX_SIM_TIME, parse_budget
 from service.drives.canopen.bringup import BringUp, DriveReport
 from service.drives.canopen.config import DrivesConfig
 from service.drives.canopen.device import SimulatedDrive
@@ -64,7 +65,6 @@ log = logging.getLogger("prrs.canopen")
 
 #: Wall-clock period of the liveness messages while time stands still [s].
 ALIVE_PERIOD = 0.5
-MAX_SIM_TIME = 1e6
 
 
 @dataclass(frozen=True)
@@ -218,21 +218,10 @@ class CanopenDrives:
         """The time budget, as ``prrs sim --clock sim``'s (docs/clocks.md)."""
         try:
             raw = query.payload.to_bytes() if query.payload is not None else b""
-            body = decode_body(raw)
-            if not isinstance(body, dict) or set(body) - {"until", "wait"}:
-                raise InvalidRequestError(
-                    'expected {"until": T | null, "wait": bool} (all optional)', field="body"
-                )
-            if not isinstance(body.get("wait", False), bool):
-                raise InvalidRequestError("wait: expected true or false", field="wait")
+            budget = parse_budget(raw)
             with self._cond:
-                if "until" in body:
-                    until = body["until"]
-                    self._until = (
-                        math.inf
-                        if until is None
-                        else number_in_range(until, 0.0, MAX_SIM_TIME, "until", unit="s")
-                    )
+                if budget.until is not None:
+                    self._until = budget.until
                     self._cond.notify_all()
                 reply = self._report()
         except (PrrsError, ValueError) as exc:
@@ -242,7 +231,7 @@ class CanopenDrives:
             log.exception("sim/run query failed")
             reply = internal_error_reply(exc)
         else:
-            if body.get("wait") and not math.isinf(self._until):
+            if budget.wait and not math.isinf(self._until):
                 threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
                 return
         with query:
