@@ -16,9 +16,11 @@ Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (50 Hz; 10 Hz at r
 ``{ns}/events``.
 Subscription: ``{ns}/feedback`` from the drives.
 
-On the simulated clock (``--clock sim``) the drives own time, and two more keys exist:
+On the simulated clock (``--clock sim``) the drives own time, and three more keys exist:
   ``{ns}/sim/run``  queryable of the drives: the time budget ``{"until": T | null}``
       ("run until T"; null runs freely) and their report (time, feedback hash)
+  ``{ns}/sim/reset``  queryable of the drives: ``{}`` starts a new world (refused by drives
+      on the wall clock)
   ``{ns}/alive``    liveness of the service and the drives while time stands still,
       ``{"who": "service" | "drives", "t": T}`` every 0.5 s of wall time
 """
@@ -26,13 +28,18 @@ On the simulated clock (``--clock sim``) the drives own time, and two more keys 
 from __future__ import annotations
 
 import json
-from typing import Any
+import logging
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
 
 from control.errors import PrrsError
 from planner.request import decode_json
+
+if TYPE_CHECKING:
+    import zenoh
 
 DEFAULT_ROBOT_ID = "hit6"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -159,6 +166,32 @@ def feedback_frame(msg: dict[str, Any]) -> dict[str, Any]:
     ``t``, ``q``, ``qd``. KeyError when neither is there."""
     frame: dict[str, Any] | None = msg.get("frame")
     return frame or {k: [msg[k]] for k in ("t", "q", "qd")}
+
+
+def answer(
+    query: zenoh.Query,
+    key: str,
+    handle: Callable[[bytes], dict[str, Any] | None],
+    log: logging.Logger,
+) -> None:
+    """Answer ``query`` on ``key`` exactly once: with what ``handle(body)`` returns, with
+    the error reply of the :class:`~control.errors.PrrsError` it raises, or ``internal``
+    for any other exception (a bug: logged, and whoever serves goes on). ``handle``
+    returning None has handed the query on, to be answered later by whoever took it.
+    Leaving the ``with`` block finalizes the query, so the asker's get returns at once:
+    left to the garbage collector (an error's traceback holds the frame), it took 10 s."""
+    raw = query.payload.to_bytes() if query.payload is not None else b""
+    try:
+        reply = handle(raw)
+    except PrrsError as exc:
+        reply = error_reply(exc)
+    except Exception as exc:
+        log.exception("query on %s failed", key)
+        reply = internal_error_reply(exc)
+    if reply is None:
+        return
+    with query:
+        query.reply(key, encode_reply(reply))
 
 
 def decode_body(payload: bytes) -> Any:

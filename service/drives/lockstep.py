@@ -38,25 +38,23 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
 import zenoh
 
-from control.errors import InvalidRequestError, PrrsError
 from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
-from service.drives.budget import parse_budget
 from service.drives.plant_drives import PlantDrives, parse_setpoints
+from service.drives.sim_bodies import parse_budget, parse_reset
 from service.protocol import (
     alive_who,
-    decode_body,
+    answer,
     encode,
     encode_measured,
     encode_reply,
-    error_reply,
-    internal_error_reply,
 )
 
 log = logging.getLogger("prrs.sim")
@@ -157,31 +155,23 @@ class LockstepDrives(PlantDrives):
                 self._heard_service = time.monotonic()
 
     def _on_run(self, query: zenoh.Query) -> None:
+        answer(query, self.keys["sim_run"], partial(self._set_budget, query), log)
+
+    def _set_budget(self, query: zenoh.Query, raw: bytes) -> dict[str, Any] | None:
         """The time budget: ``{"until": T}`` runs until T, ``{"until": null}`` freely, ``{}``
-        changes nothing; every reply reports where the drives are."""
-        try:
-            raw = query.payload.to_bytes() if query.payload is not None else b""
-            budget = parse_budget(raw)
-            with self._cond:
-                if budget.until is not None:
-                    self._until = budget.until
-                    self._cond.notify_all()
-                reply = self._report()
-        except (PrrsError, ValueError) as exc:
-            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
-            reply = error_reply(err)
-        except Exception as exc:  # a bug: answer it, keep the drives running
-            log.exception("sim/run query failed")
-            reply = internal_error_reply(exc)
-        else:
-            if budget.wait and not math.isinf(self._until):
-                # Not on zenoh's thread: it also delivers the setpoints time waits for.
-                threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
-                return
-        # Leaving the block finalizes the query, so the asker's get returns now: left to
-        # the garbage collector (an error's traceback holds this frame), it took 10 s.
-        with query:
-            query.reply(self.keys["sim_run"], encode_reply(reply))
+        changes nothing; every reply reports where the drives are, with ``wait`` once time
+        is there (None: a thread of its own replies then)."""
+        budget = parse_budget(raw)
+        with self._cond:
+            if budget.until is not None:
+                self._until = budget.until
+                self._cond.notify_all()
+            reply = self._report()
+        if budget.wait and not math.isinf(self._until):
+            # Not on zenoh's thread: it also delivers the setpoints time waits for.
+            threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
+            return None
+        return reply
 
     def _reply_at_budget(self, query: zenoh.Query) -> None:
         """Reply once time has reached the budget (or after 60 s of wall time)."""
@@ -196,22 +186,14 @@ class LockstepDrives(PlantDrives):
             query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _on_reset(self, query: zenoh.Query) -> None:
+        answer(query, self.keys["sim_reset"], self._reset_world, log)
+
+    def _reset_world(self, raw: bytes) -> dict[str, Any]:
         """``{}``: a new world at the next whole second (see the module docstring); the
         reply is the report of the new world."""
-        try:
-            raw = query.payload.to_bytes() if query.payload is not None else b""
-            if decode_body(raw) != {}:
-                raise InvalidRequestError("expected {} (sim/reset takes no settings)",
-                                          field="body")  # fmt: skip
-            with self._cond:
-                reply = self.new_world()
-        except PrrsError as exc:
-            reply = error_reply(exc)
-        except Exception as exc:  # a bug: answer it, keep the drives running
-            log.exception("sim/reset query failed")
-            reply = internal_error_reply(exc)
-        with query:
-            query.reply(self.keys["sim_reset"], encode_reply(reply))
+        parse_reset(raw)
+        with self._cond:
+            return self.new_world()
 
     def new_world(self) -> dict[str, Any]:
         """Start the world over (under the lock; the module docstring says how) and

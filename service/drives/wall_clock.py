@@ -36,6 +36,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 import zenoh
@@ -46,7 +47,7 @@ from control.pose import Pose
 from control.robot import Robot
 from service.drives.plant_drives import PlantDrives, parse_setpoints
 from service.drives.stalls import StallWitness, late_by_stall
-from service.protocol import encode_measured, encode_reply, error_reply
+from service.protocol import answer, encode_measured
 from service.realtime import realtime_thread
 
 log = logging.getLogger("prrs.sim")
@@ -63,6 +64,15 @@ class SimConfig:
     stall_window: float = 0.020
     stall_recovery: float = 0.030
     stall_grace: float = 0.010
+
+
+def refuse_reset(raw: bytes) -> NoReturn:
+    """A world reset is for the simulated clock's drives: here it is refused, not ignored."""
+    raise InvalidRequestError(
+        "sim/reset: only drives on the simulated clock start the world over; these run "
+        "on the wall clock",
+        field="clock",
+    )
 
 
 class SimulatedDrives(PlantDrives):
@@ -111,13 +121,7 @@ class SimulatedDrives(PlantDrives):
         self.witness.close()
 
     def _on_reset(self, query: zenoh.Query) -> None:
-        err = InvalidRequestError(
-            "sim/reset: only drives on the simulated clock start the world over; these run "
-            "on the wall clock",
-            field="clock",
-        )
-        with query:
-            query.reply(self.keys["sim_reset"], encode_reply(error_reply(err)))
+        answer(query, self.keys["sim_reset"], refuse_reset, log)
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         arrived = time.monotonic()

@@ -27,11 +27,12 @@ import logging
 import queue
 import threading
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import zenoh
 
-from control.errors import InvalidRequestError, PrrsError
+from control.errors import InvalidRequestError
 from control.robot import Robot
 from service.node.clock import make_clock
 from service.node.config import ServiceConfig
@@ -41,15 +42,7 @@ from service.node.handlers import Commands
 from service.node.planning import PlannerProcess, prepare
 from service.node.stream import Stream
 from service.node.supervisor import Supervisor
-from service.protocol import (
-    alive_who,
-    encode,
-    encode_reply,
-    encode_stream,
-    error_reply,
-    internal_error_reply,
-    keys,
-)
+from service.protocol import alive_who, answer, encode, encode_stream, keys
 
 log = logging.getLogger("prrs.service")
 
@@ -152,34 +145,26 @@ class MotionService:
 
     def _serve(self, name: str, fn: Callable[[bytes], dict[str, Any]]) -> None:
         """Answer the queries of one queryable in order of arrival, each exactly once."""
-        inbox = self._inboxes[name]
+        inbox, key = self._inboxes[name], self.keys[name]
         while (query := inbox.get()) is not None:
-            with query:  # leaving it finalizes the query: the client's get returns
-                try:
-                    self._answer(name, fn, query)
-                except Exception:  # e.g. the client is gone: nothing to answer
-                    log.exception("reply on %s failed", name)
+            try:
+                answer(query, key, partial(self._handle, name, fn, query), log)
+            except Exception:  # e.g. the client is gone: nothing to answer
+                log.exception("reply on %s failed", name)
 
-    def _answer(self, name: str, fn: Callable[[bytes], dict[str, Any]], query: zenoh.Query) -> None:
+    def _handle(
+        self, name: str, fn: Callable[[bytes], dict[str, Any]], query: zenoh.Query, raw: bytes
+    ) -> dict[str, Any]:
         key = self.keys[name]
-        try:
-            if name in ("motion", "check", "reset", "config") and str(query.key_expr) != key:
-                # A wildcard reaches every queryable at once: it must not start a motion
-                # (reset a fault, change a setting) as a side effect. Stop, status,
-                # config/read and travel are always safe.
-                raise InvalidRequestError(
-                    f"{name} is answered only on its exact key {key!r}, not on "
-                    f"{str(query.key_expr)!r}",
-                    field="key_expr",
-                )
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            reply = fn(payload)
-        except PrrsError as exc:
-            reply = error_reply(exc)
-        except Exception as exc:  # a bug: reply, log, keep serving
-            log.exception("query on %s failed", key)
-            reply = internal_error_reply(exc)
-        query.reply(key, encode_reply(reply))
+        if name in ("motion", "check", "reset", "config") and str(query.key_expr) != key:
+            # A wildcard reaches every queryable at once: it must not start a motion
+            # (reset a fault, change a setting) as a side effect. Stop, status,
+            # config/read and travel are always safe.
+            raise InvalidRequestError(
+                f"{name} is answered only on its exact key {key!r}, not on {str(query.key_expr)!r}",
+                field="key_expr",
+            )
+        return fn(raw)
 
     # ---- feedback --------------------------------------------------------------------
 

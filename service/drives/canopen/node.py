@@ -29,6 +29,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +40,6 @@ from control.errors import InvalidRequestError, PrrsError, number_in_range
 from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
-from service.drives.budget import MAX_SIM_TIME, parse_budget
 from service.drives.canopen.bringup import BringUp, DriveReport
 from service.drives.canopen.config import DrivesConfig
 from service.drives.canopen.device import SimulatedDrive
@@ -50,14 +50,14 @@ from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
 from service.drives.canopen.setpoint_inbox import SetpointInbox
 from service.drives.cia402.statemachine import state_of
 from service.drives.plant_drives import parse_setpoints
+from service.drives.sim_bodies import MAX_SIM_TIME, parse_budget, parse_reset
 from service.protocol import (
     alive_who,
+    answer,
     decode_body,
     encode,
     encode_measured,
     encode_reply,
-    error_reply,
-    internal_error_reply,
     keys,
 )
 
@@ -215,27 +215,21 @@ class CanopenDrives:
                 self._heard_service = time.monotonic()
 
     def _on_run(self, query: zenoh.Query) -> None:
-        """The time budget, as ``prrs sim --clock sim``'s (docs/clocks.md)."""
-        try:
-            raw = query.payload.to_bytes() if query.payload is not None else b""
-            budget = parse_budget(raw)
-            with self._cond:
-                if budget.until is not None:
-                    self._until = budget.until
-                    self._cond.notify_all()
-                reply = self._report()
-        except (PrrsError, ValueError) as exc:
-            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
-            reply = error_reply(err)
-        except Exception as exc:  # a bug: answer it, keep the drives running
-            log.exception("sim/run query failed")
-            reply = internal_error_reply(exc)
-        else:
-            if budget.wait and not math.isinf(self._until):
-                threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
-                return
-        with query:
-            query.reply(self.keys["sim_run"], encode_reply(reply))
+        answer(query, self.keys["sim_run"], partial(self._set_budget, query), log)
+
+    def _set_budget(self, query: zenoh.Query, raw: bytes) -> dict[str, Any] | None:
+        """The time budget, as ``prrs sim --clock sim``'s (docs/clocks.md); None: a thread
+        of its own replies once time is there."""
+        budget = parse_budget(raw)
+        with self._cond:
+            if budget.until is not None:
+                self._until = budget.until
+                self._cond.notify_all()
+            reply = self._report()
+        if budget.wait and not math.isinf(self._until):
+            threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
+            return None
+        return reply
 
     def _reply_at_budget(self, query: zenoh.Query) -> None:
         deadline = time.monotonic() + 60.0
@@ -249,29 +243,21 @@ class CanopenDrives:
             query.reply(self.keys["sim_run"], encode_reply(reply))
 
     def _on_reset(self, query: zenoh.Query) -> None:
+        answer(query, self.keys["sim_reset"], self._reset_world, log)
+
+    def _reset_world(self, raw: bytes) -> dict[str, Any]:
         """``{}``: a new world at the next whole second (``{ns}/sim/reset``, as ``prrs sim``
         has it): the plant at its start pose at rest, the drives powered off and on and
         brought up anew, the setpoints dropped, the hash restarted. The cycle's thread
         does it between frames; the reply is the new world's report."""
-        try:
-            raw = query.payload.to_bytes() if query.payload is not None else b""
-            if decode_body(raw) != {}:
-                raise InvalidRequestError("expected {} (sim/reset takes no settings)",
-                                          field="body")  # fmt: skip
-            with self._cond:
-                self._reset_asked += 1
-                asked = self._reset_asked
-                self._cond.notify_all()
-                if not self._cond.wait_for(lambda: self._reset_done >= asked, 30.0):
-                    raise InvalidRequestError("the drives did not start a new world in 30 s")
-                reply = self._report()
-        except PrrsError as exc:
-            reply = error_reply(exc)
-        except Exception as exc:  # a bug: answer it, keep the drives running
-            log.exception("sim/reset query failed")
-            reply = internal_error_reply(exc)
-        with query:
-            query.reply(self.keys["sim_reset"], encode_reply(reply))
+        parse_reset(raw)
+        with self._cond:
+            self._reset_asked += 1
+            asked = self._reset_asked
+            self._cond.notify_all()
+            if not self._cond.wait_for(lambda: self._reset_done >= asked, 30.0):
+                raise InvalidRequestError("the drives did not start a new world in 30 s")
+            return self._report()
 
     def _new_world(self) -> None:
         """On the cycle's thread, between frames (see :meth:`_on_reset`)."""
@@ -294,31 +280,30 @@ class CanopenDrives:
         log.info("a new world at t = %.3f", origin)
 
     def _on_inject(self, query: zenoh.Query) -> None:
+        answer(query, self.keys["sim_run"] + "/inject", self._inject, log)
+
+    def _inject(self, raw: bytes) -> dict[str, Any]:
         """A fault injected into the simulated drives (tests): ``{"at": T, "kind": KIND,
         "node": N, "code": C}``, KIND one of die, fault, lose_tpdos, late_sync."""
-        try:
-            raw = query.payload.to_bytes() if query.payload is not None else b""
-            body = decode_body(raw)
-            if not isinstance(body, dict) or set(body) - {"at", "kind", "node", "code"}:
-                raise InvalidRequestError('expected {"at", "kind", "node", "code"}', field="body")
-            at = number_in_range(body.get("at", 0.0), 0.0, MAX_SIM_TIME, "at", unit="s")
-            kind = body.get("kind")
-            if kind == "late_sync":
-                with self._cond:
-                    self.master.late_at.add(math.ceil(at / self.timing.period - 1e-9))
-            elif kind in INJECTIONS and self.rack is not None:
-                code = body.get("code", 0x1000 if kind == "fault" else 1)
+        body = decode_body(raw)
+        if not isinstance(body, dict) or set(body) - {"at", "kind", "node", "code"}:
+            raise InvalidRequestError('expected {"at", "kind", "node", "code"}', field="body")
+        at = number_in_range(body.get("at", 0.0), 0.0, MAX_SIM_TIME, "at", unit="s")
+        kind = body.get("kind")
+        if kind == "late_sync":
+            with self._cond:
+                self.master.late_at.add(math.ceil(at / self.timing.period - 1e-9))
+        elif kind in INJECTIONS and self.rack is not None:
+            code = body.get("code", 0x1000 if kind == "fault" else 1)
+            try:  # a node or code that is no integer, or no such drive
                 self.rack.inject(Injection(at, kind, int(body.get("node", 0)), int(code)))
-            else:
-                raise InvalidRequestError(
-                    f"kind: expected one of {[*INJECTIONS, 'late_sync']}", field="kind"
-                )
-            reply: dict[str, Any] = {"ok": True}
-        except (PrrsError, ValueError, TypeError) as exc:
-            err = exc if isinstance(exc, PrrsError) else InvalidRequestError(f"body: {exc}")
-            reply = error_reply(err)
-        with query:
-            query.reply(self.keys["sim_run"] + "/inject", encode_reply(reply))
+            except (ValueError, TypeError) as exc:
+                raise InvalidRequestError(f"body: {exc}") from None
+        else:
+            raise InvalidRequestError(
+                f"kind: expected one of {[*INJECTIONS, 'late_sync']}", field="kind"
+            )
+        return {"ok": True}
 
     def _report(self) -> dict[str, Any]:
         last = self._last_msg

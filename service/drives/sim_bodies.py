@@ -1,8 +1,9 @@
-"""The time budget of drives that own simulated time: the ``{ns}/sim/run`` body, as every
-such drive node reads it (``prrs sim --clock sim``, ``prrs canopen --clock sim``).
+"""The bodies of the queries of drives that own simulated time, as every such drive node
+reads them (``prrs sim --clock sim``, ``prrs canopen --clock sim``; docs/protocol.md).
 
-``{"until": T}`` runs until T, ``{"until": null}`` freely, ``{}`` changes nothing;
-``"wait": true`` asks for the reply once time has reached the budget (docs/protocol.md).
+``{ns}/sim/run``: ``{"until": T}`` runs until T, ``{"until": null}`` freely, ``{}``
+changes nothing; ``"wait": true`` asks for the reply once time has reached the budget.
+``{ns}/sim/reset``: ``{}`` (or nothing), a new world.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ class Budget:
 
 def parse_budget(raw: bytes) -> Budget:
     """A ``{ns}/sim/run`` body; :class:`~control.errors.InvalidRequestError` naming the
-    field when it is not one (and ValueError from the JSON reader)."""
+    field when it is not one."""
     body = decode_body(raw)
     if not isinstance(body, dict) or set(body) - {"until", "wait"}:
         raise InvalidRequestError(
@@ -42,3 +43,10 @@ def parse_budget(raw: bytes) -> Budget:
     if until is None:
         return Budget(math.inf, wait)
     return Budget(number_in_range(until, 0.0, MAX_SIM_TIME, "until", unit="s"), wait)
+
+
+def parse_reset(raw: bytes) -> None:
+    """A ``{ns}/sim/reset`` body: ``{}`` or nothing, else an
+    :class:`~control.errors.InvalidRequestError`."""
+    if decode_body(raw) != {}:
+        raise InvalidRequestError("expected {} (sim/reset takes no settings)", field="body")
