@@ -9,7 +9,10 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Collection
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
+
+if TYPE_CHECKING:
+    from pydantic import ValidationError
 
 
 class PrrsError(Exception):
@@ -150,3 +153,17 @@ def is_finite_number(v: Any) -> bool:
         return math.isfinite(float(v))
     except OverflowError:
         return False
+
+
+def describe_validation(exc: ValidationError, source: str, whole: str = "") -> str:
+    """A description file's validation errors in one sentence for a person: each as
+    ``where: got what; expected: what`` (``where`` as ``drives[2].node_id``; ``whole`` for
+    an error of the file as a whole), after the file's name ``source``."""
+    lines = []
+    for err in exc.errors():
+        loc = ""
+        for part in err["loc"]:
+            loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
+        got = "missing" if err["type"] == "missing" else f"got {err.get('input')!r}"
+        lines.append(f"{loc or whole}: {got}; expected: {err['msg'].lower()}")
+    return f"{source}: " + "; ".join(lines)

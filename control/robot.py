@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from control.errors import RobotDescriptionError
+from control.errors import RobotDescriptionError, describe_validation
 from control.pose import Pose
 from control.screws import prismatic_twist, revolute_twist
 
@@ -277,19 +277,8 @@ def robot_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Robot:
     try:
         spec = _RobotFile.model_validate(raw)
     except ValidationError as exc:
-        raise RobotDescriptionError(_describe(exc, source), file=source) from None
+        raise RobotDescriptionError(describe_validation(exc, source), file=source) from None
     return _build(spec, source)
-
-
-def _describe(exc: ValidationError, source: str) -> str:
-    lines = []
-    for err in exc.errors():
-        loc = ""
-        for part in err["loc"]:
-            loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
-        got = "missing" if err["type"] == "missing" else f"got {err.get('input')!r}"
-        lines.append(f"{loc}: {got}; expected: {err['msg'].lower()}")
-    return f"{source}: " + "; ".join(lines)
 
 
 def _unit(v: Array, where: str) -> Array:

@@ -23,6 +23,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from control.errors import describe_validation
 from service.drives.canopen.errors import DrivesConfigError
 from service.drives.cia402.cycle import CycleTiming
 from service.drives.cia402.objects import CONTROLWORD as CW
@@ -187,7 +188,7 @@ def drives_config_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Driv
     try:
         spec = _DrivesFile.model_validate(raw)
     except ValidationError as exc:
-        raise DrivesConfigError(_describe(exc, source), file=source) from None
+        raise DrivesConfigError(describe_validation(exc, source, "file"), file=source) from None
     m, c = spec.motor, spec.cycle
     force = rated_force(m.rated_torque, m.screw_lead, m.efficiency)
     try:
@@ -219,14 +220,3 @@ def drives_config_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Driv
         drives=drives,
         source=source,
     )
-
-
-def _describe(exc: ValidationError, source: str) -> str:
-    lines = []
-    for err in exc.errors():
-        loc = ""
-        for part in err["loc"]:
-            loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
-        got = "missing" if err["type"] == "missing" else f"got {err.get('input')!r}"
-        lines.append(f"{loc or 'file'}: {got}; expected: {err['msg'].lower()}")
-    return f"{source}: " + "; ".join(lines)
