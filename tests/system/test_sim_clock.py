@@ -138,6 +138,25 @@ def test_a_refused_request_is_reported_in_its_row_with_exit_1(tmp_path: Path) ->
     assert second["outcome"] == "finished" and not report["ok"]
 
 
+def _until_time_stands_still(run: SimRun, polls: int = 10, still: float = 0.02) -> None:
+    """Wait until the freely running drives' time has not moved over ``polls`` looks in a
+    row, ``still`` seconds of wall time at least: the service holds its stream while it
+    plans. (Looks in a row, not only seconds: a host freeze stops the drives and this
+    process alike, and would pass for time standing still within one look.)"""
+    last, since, same = -1.0, time.monotonic(), 0
+    deadline = since + 10.0
+    while time.monotonic() < deadline:
+        t = run.drives()["t"]
+        if t != last:
+            last, since, same = t, time.monotonic(), 0
+        else:
+            same += 1
+            if same >= polls and time.monotonic() - since >= still:
+                return
+        time.sleep(0.002)
+    raise AssertionError("simulated time never stood still for the plan")
+
+
 def test_a_fault_while_a_motion_is_planned_does_not_stop_time(tmp_path: Path) -> None:
     """Drives running freely, a fault while the stream is held for a plan (NaN feedback
     during a path's planning): the drives use up what was sent and wait; the plan is
@@ -159,7 +178,10 @@ def test_a_fault_while_a_motion_is_planned_does_not_stop_time(tmp_path: Path) ->
 
         th = threading.Thread(target=ask)
         th.start()
-        time.sleep(0.02)
+        # The NaN must come while the path is planned: when simulated time stands still
+        # (the stream is held for the plan), not after a fixed sleep (on a busy host the
+        # request reached the service after the NaN, which then refused it as fault_active).
+        _until_time_stands_still(run)
         pub.put(b'{"t": 0.05, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
         th.join(timeout=60)
         assert getattr(result.get("error"), "code", None) == "planning_failed", result
