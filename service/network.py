@@ -69,15 +69,14 @@ def make_config(
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
         # A peer that connects before the other side listens (processes of a stack start
-        # together) retries after 10 ms, then 1.5 times as long each time up to 0.5 s, so
-        # it finds the other side at most a third of its wait late: zenoh's 1 s, then up
-        # to 4 s, is longer than a stack's whole start-up (a service that takes seconds to
-        # warm up was found up to 3 s after it listened), and doubling from 50 ms found a
-        # service that listened 0.15 s late 0.6 s after the first try. A refused connect on
-        # loopback costs microseconds.
+        # together) retries after 10 ms, then 1.5 times as long each time up to 50 ms, so
+        # it finds the other side at most 50 ms late: zenoh's 1 s, then up to 4 s, is
+        # longer than a stack's whole start-up (a service that takes seconds to warm up was
+        # found up to 3 s after it listened; with a 0.5 s cap, up to 0.4 s). A refused
+        # connect on loopback costs microseconds, 20 a second nothing.
         conf.insert_json5(
             "connect/retry",
-            json.dumps({"period_init_ms": 10, "period_max_ms": 500, "period_increase_factor": 1.5}),
+            json.dumps({"period_init_ms": 10, "period_max_ms": 50, "period_increase_factor": 1.5}),
         )
         if listen is None and connect is None:
             if role == "service":

@@ -61,6 +61,10 @@ log = logging.getLogger("prrs.sim")
 
 #: Wall-clock period of the liveness messages while time stands still [s].
 ALIVE_PERIOD = 0.5
+#: The same before the service was first heard: the feedback published at t = 0 went out
+#: before anyone listened, and a service that connects waits for the next repeat to know
+#: where the robot stands (its readiness); a 50 Hz repeat while a stack starts costs little.
+UNHEARD_PERIOD = 0.02
 
 
 @dataclass(frozen=True)
@@ -294,8 +298,9 @@ class LockstepDrives(PlantDrives):
             with self._cond:
                 n = self._frame_steps()
                 if n == 0:
-                    waited = self._cond.wait(ALIVE_PERIOD)
-                    if not waited or time.monotonic() - last_alive >= ALIVE_PERIOD:
+                    period = UNHEARD_PERIOD if self._heard_service is None else ALIVE_PERIOD
+                    waited = self._cond.wait(period)
+                    if not waited or time.monotonic() - last_alive >= period:
                         last_alive = time.monotonic()
                         self._alive()
                     wall0, sim0 = time.monotonic(), plant.now  # pace from here on
