@@ -240,15 +240,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     steps = load_script(args.script)  # a bad script: exit 2 before anything starts
     # A robot file is checked before anything starts too (a bad one: exit 2); the built-in
-    # robot, which needs no checking, is loaded once the stack runs: its imports (numpy,
-    # pydantic) would only delay the children's start.
+    # robot, which needs no checking, is not loaded here: its imports (pydantic) would only
+    # take a core from the children while they start (the report asks the service).
     robot = _load_robot(args.robot) if args.robot is not None else None
     tmp = Path(tempfile.mkdtemp(prefix="prrs-run-"))
     serve = ["--rerun-save", str(Path(args.rerun_save).resolve())] if args.rerun_save else []
     try:
         with SimRun(tmp, robot_file=args.robot, sim_args=plant_argv(args), serve_args=serve,
                     drives=args.drives, drives_config=args.drives_config) as run:  # fmt: skip
-            report = run_script(run, steps, _load_robot(None) if robot is None else robot)
+            report = run_script(run, steps, robot)
     except KeyboardInterrupt:  # the stack is down (SimRun.__exit__): say so, no traceback
         print("prrs run: interrupted; every process it started is stopped", file=sys.stderr)
         return 130

@@ -225,6 +225,9 @@ class Commands:
             "feedback_timeout": cfg.feedback_timeout,
             "goal_tolerance": cfg.goal.position,
             "goal_time": cfg.goal.time,
+            # What a motion reply's limit ratios are ratios of, for a client without the
+            # robot's description file (prrs run's peak forces).
+            "slider_force_limit": self.ctx.robot.limits.slider.force,
         }
 
     def config_read(self, body: bytes) -> dict[str, Any]:

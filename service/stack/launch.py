@@ -127,12 +127,9 @@ class LocalStack:
             _wait_listening(self.endpoint)
         self.start("serve")
         self.start("sim")
-        # Imported now, while the children boot (a second each), not before they start;
-        # control.robot too, unused here: the stack's users load a robot next (prrs run
-        # for its report), and its model's imports (pydantic, 0.3 s) are free now.
+        # Imported now, while the children boot (a second each), not before they start.
         import zenoh
 
-        import control.robot  # noqa: F401
         from service.client import Client
         from service.network import make_config
         from service.protocol import keys

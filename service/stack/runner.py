@@ -348,9 +348,14 @@ def _outcome(row: MotionRow, end: dict[str, Any], events: list[dict[str, Any]]) 
             row.error = {"code": f.get("code"), "message": f.get("message")}
 
 
-def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
-    """Play ``steps`` on ``run`` (see :mod:`service.stack.script`) and report every step."""
+def run_script(run: SimRun, steps: list[Step], robot: Robot | None = None) -> RunReport:
+    """Play ``steps`` on ``run`` (see :mod:`service.stack.script`) and report every step.
+    Peak forces are the replies' force ratios times ``robot``'s slider force limit, or
+    without it the service's (``{ns}/config/read``: the robot model need not load here)."""
     from service.client import ServiceTimeoutError
+
+    force_limit = (robot.limits.slider.force if robot is not None
+                   else float(run.client.config()["slider_force_limit"]))  # fmt: skip
 
     began = time.monotonic()
     rows: list[MotionRow] = []
@@ -405,7 +410,7 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
             row.binding_limit = reply.get("binding_limit")
             ratio = reply.get("limit_ratios", {}).get("slider_force")
             if ratio is not None:
-                row.peak_force = float(ratio) * robot.limits.slider.force
+                row.peak_force = float(ratio) * force_limit
             open_rows[reply["motion_id"]] = row
             prev_motion = reply["motion_id"]
         else:
@@ -435,7 +440,6 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
 
 def format_report(report: RunReport, names: Sequence[str] | None = None) -> str:
     """The report as a table for people (µm, degrees), one row per step."""
-    import numpy as np
 
     def um(v: float | None) -> str:
         return "–" if v is None else f"{v * 1e6:.1f} µm"
@@ -445,7 +449,7 @@ def format_report(report: RunReport, names: Sequence[str] | None = None) -> str:
     lines = [head, "-" * len(head)]
     for i, r in enumerate(report.motions):
         name = names[i] if names else f"{r.step}: {r.kind}" + (f" ({r.tag})" if r.tag else "")
-        ang = "" if r.final_angle_error is None else f"{np.degrees(r.final_angle_error):.5f}°"
+        ang = "" if r.final_angle_error is None else f"{math.degrees(r.final_angle_error):.5f}°"
         dur = "–" if r.duration is None else f"{r.duration:.3f} s"
         force = "–" if r.peak_force is None else f"{r.peak_force:.1f} N"
         lines.append(
