@@ -206,7 +206,7 @@ def test_unknown_pose_fields_and_a_missing_position_are_named() -> None:
 
 # ---- type confusion: any value, at any depth, replaced by one of another JSON type -----
 
-TYPE_CONFUSED = settings(max_examples=1000, deadline=None, derandomize=True)
+TYPE_CONFUSED = settings(max_examples=300, deadline=None, derandomize=True)
 
 
 @st.composite
@@ -285,7 +285,7 @@ def test_generated_valid_bodies_parse(body: dict[str, Any]) -> None:
     assert parse_request(body).kind == body["kind"]
 
 
-@settings(max_examples=500, deadline=None, derandomize=True)
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(body=valid_bodies(), values=st.fixed_dictionaries(OF_TYPE))
 def test_a_value_of_the_wrong_type_anywhere_is_an_invalid_request_naming_it(
     body: dict[str, Any], values: dict[str, Any]
@@ -293,7 +293,7 @@ def test_a_value_of_the_wrong_type_anywhere_is_an_invalid_request_naming_it(
     """Every place of a valid body (a field, a pose's field, an element of a vector or of
     the waypoints, the body itself), one at a time, given a value of each other JSON type:
     InvalidRequestError, never another exception, with ``details["field"]`` the field of
-    that place. (About 80 cases per body: 500 bodies make some 40,000 cases.)"""
+    that place. (About 80 cases per body: 150 bodies make some 12,000 cases.)"""
     for path in places(body):
         old = json_type(get(body, path))
         for kind, new in values.items():

@@ -23,6 +23,9 @@ from tests.system.stack import Stack
 
 ROBOT = load_robot()
 SL = ROBOT.limits.slider
+#: The simulated-clock tests here wait for events and for the service's clock, never for
+#: wall time: they may run three times faster than real time.
+PACE = 3.0
 
 
 def _let_time_pass(stack: LocalStack, seconds: float) -> None:
@@ -52,6 +55,7 @@ def test_a_sudden_external_force_trips_following_error_and_stops(tmp_path: Path)
     stops, and refuses motion until reset."""
     s = Stack(
         tmp_path,
+        pace=PACE,
         serve_args=("--following-error-limit", "0.001"),
         sim_args=("--disturbance", "0", "-600", "0", "0", "0", "0", "--disturbance-after", "6"),
     )
@@ -96,7 +100,7 @@ def test_an_unknown_15_kg_payload_is_carried_with_a_larger_following_error(
     carry it; the move finishes, the following error grows (measured 0.37-0.38 mm against
     ~1 µm without) but stays under the 5 mm limit, and the platform ends within 0.3 mm of
     the target (the drives' stiffness against the unmodelled weight)."""
-    s = Stack(tmp_path, sim_args=("--payload", "15"))
+    s = Stack(tmp_path, pace=PACE, sim_args=("--payload", "15"))
     try:
         n0 = len(s.states)
         target = np.add(ROBOT.home.position, [0.0, 0.1, 0.02])
@@ -118,7 +122,7 @@ def test_an_unknown_15_kg_payload_trips_a_tight_following_error_limit(tmp_path: 
     rest inside its limits, and motion is refused until reset. (From 20 kg on, the drives'
     loops, tuned for the robot without payload, ring for seconds after the stop: see the
     README.)"""
-    s = Stack(tmp_path, sim_args=("--payload", "15"),
+    s = Stack(tmp_path, pace=PACE, sim_args=("--payload", "15"),
                    serve_args=("--following-error-limit", "0.0002"))  # fmt: skip
     try:
         try:
@@ -141,7 +145,7 @@ def test_saturating_drives_trip_and_stop(tmp_path: Path) -> None:
     """Drives limited to 45 N: holding at home takes ~33 N, at the target ~71 N. On the way
     the drives saturate, fall behind and brake (their overload protection, a mechanical
     brake); the service sees the fault, stops, and the robot ends at rest."""
-    s = Stack(tmp_path, sim_args=("--force-limit", "45"))
+    s = Stack(tmp_path, pace=PACE, sim_args=("--force-limit", "45"))
     try:
         r = s.client.move([0.0, 0.15, -0.0802])
         end = s.client.wait(r["motion_id"], timeout=10)
@@ -155,7 +159,7 @@ def test_saturating_drives_trip_and_stop(tmp_path: Path) -> None:
 
 def test_garbage_feedback_trips_a_fault(tmp_path: Path) -> None:
     """Feedback with NaN (a broken sensor) is a feedback_invalid fault and a stop."""
-    s = Stack(tmp_path)
+    s = Stack(tmp_path, pace=PACE)
     try:
         pub = s.session.declare_publisher(s.keys["feedback"])
         pub.put(b'{"t": 1.0, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
@@ -170,7 +174,7 @@ def test_a_jump_in_feedback_trips_following_error(tmp_path: Path) -> None:
     """One feedback sample whose slider 3 jumps 10 mm (a glitching encoder) among the
     drives' good ones: the service checks every sample, so it reports following_error on
     slider 3 and stops."""
-    s = Stack(tmp_path)
+    s = Stack(tmp_path, pace=PACE)
     try:
         # A sample the service has a setpoint for: the first feedback (t = 0, before any
         # setpoint) is not checked against anything, and under load it can still be the
@@ -239,7 +243,7 @@ for r in s.get(sys.argv[2], payload=body.encode(), timeout=10):
 def test_a_client_that_dies_mid_request_harms_nothing(tmp_path: Path) -> None:
     """A client killed while its (slow, path) request is being planned: the service
     replies into the void, keeps streaming and serves the next client."""
-    s = Stack(tmp_path)
+    s = Stack(tmp_path, pace=PACE)
     try:
         p = subprocess.Popen([sys.executable, "-c", CLIENT, s.endpoint, s.keys["motion"]])
         time.sleep(1.5)  # the request is in, its path is being planned

@@ -202,7 +202,10 @@ def test_soft_limits_refuse_motions_that_leave_the_box_and_clear(stack: SimRobot
     limit_violation naming y and a time; a move inside the box runs; a wildcard query
     cannot change the box; cleared, the +30 mm check passes."""
     c = stack.client
-    assert c.config()["soft_limits"] is None
+    settings = c.config()
+    assert settings["soft_limits"] is None
+    # what limit ratios are ratios of, for a client without the description file
+    assert settings["slider_force_limit"] == ROBOT.limits.slider.force
     low = [-0.2, -0.2, -0.3, -0.5, -0.5, -0.5]
     high = [0.2, float(HOME[1] + 0.01), 0.0, 0.5, 0.5, 0.5]
     reply = c.set_soft_limits(low, high)

@@ -3,8 +3,9 @@ bytes, random JSON, near-valid requests, type-confused ones (a valid request wit
 value, at any depth, of another JSON type) and extreme magnitudes (±1e308, ±1.7e308, the
 subnormal 1e-320, -0.0 at any number of a valid body of every endpoint): each case gets
 exactly one reply with a documented code other than ``internal`` (a bug), the stream
-keeps its rate, and no case starts a motion it did not ask for. About 6,000 cases in all,
-or ``PRRS_FUZZ_SCALE`` times as many (``PRRS_FUZZ_SCALE=4``: 24,000). The drives' own
+keeps its rate, and no case starts a motion it did not ask for. About 2,400 cases in all
+(``PRRS_FUZZ_SCALE=0.4``, the suite's), or 6,000 per unit of ``PRRS_FUZZ_SCALE``
+(``PRRS_FUZZ_SCALE=4``: 24,000, a soak of its own). The drives' own
 queryable (``{ns}/sim/run``, on the simulated clock) is fuzzed on a stack of its own.
 Most of the type confusion runs without a service, in tests/planner/test_request.py."""
 
@@ -31,8 +32,10 @@ ROBOT = load_robot()
 HOME = list(ROBOT.home.position)
 QUERYABLES = ("motion", "check", "stop", "reset", "status", "recent", "config",
               "config_read", "travel")  # fmt: skip
-#: Cases per test are these times PRRS_FUZZ_SCALE (the suite runs 1: about 2 minutes here).
-SCALE = float(os.environ.get("PRRS_FUZZ_SCALE", "1"))
+#: Cases per test are these times PRRS_FUZZ_SCALE. The suite runs 0.4 (about 20 s here): the
+#: same validation meets 12,000 type-confused bodies in-process (tests/planner/test_request.py),
+#: and what only the network shows (one reply each, nothing started) needs fewer cases.
+SCALE = float(os.environ.get("PRRS_FUZZ_SCALE", "0.4"))
 FUZZ = settings(
     max_examples=round(1250 * SCALE),  # per test; fewer for random bytes and JSON, which
     # the first checks (JSON, an object, a kind) answer

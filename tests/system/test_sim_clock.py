@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from control import load_robot
-from control.errors import InvalidRequestError
+from control.errors import InvalidRequestError, PrrsError
 from service.stack.runner import SimRun, run_script
 from service.stack.script import parse_script
 
@@ -157,6 +157,18 @@ def _until_time_stands_still(run: SimRun, polls: int = 10, still: float = 0.02) 
     raise AssertionError("simulated time never stood still for the plan")
 
 
+def _until_reset(run: SimRun) -> None:
+    """Clear the latched fault (the drives run freely: wait until the stop has settled)."""
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            run.client.reset()
+            return
+        except PrrsError:  # still stopping: reset refuses until the stop is done
+            time.sleep(0.05)
+    raise AssertionError("the fault could not be reset")
+
+
 def test_a_fault_while_a_motion_is_planned_does_not_stop_time(tmp_path: Path) -> None:
     """Drives running freely, a fault while the stream is held for a plan (NaN feedback
     during a path's planning): the drives use up what was sent and wait; the plan is
@@ -167,23 +179,28 @@ def test_a_fault_while_a_motion_is_planned_does_not_stop_time(tmp_path: Path) ->
         run.advance(0.1)
         run.run_freely()
         pub = run.session.declare_publisher(run.keys["feedback"])
-        result: dict[str, Any] = {}
+        for attempt in range(3):
+            result: dict[str, Any] = {}
 
-        def ask() -> None:
-            try:
-                result["reply"] = run.client.request("motion", {"kind": "path",
-                                                                "waypoints": wps})  # fmt: skip
-            except Exception as exc:
-                result["error"] = exc
+            def ask(result: dict[str, Any] = result) -> None:
+                try:
+                    result["reply"] = run.client.request("motion", {"kind": "path",
+                                                                    "waypoints": wps})  # fmt: skip
+                except Exception as exc:
+                    result["error"] = exc
 
-        th = threading.Thread(target=ask)
-        th.start()
-        # The NaN must come while the path is planned: when simulated time stands still
-        # (the stream is held for the plan), not after a fixed sleep (on a busy host the
-        # request reached the service after the NaN, which then refused it as fault_active).
-        _until_time_stands_still(run)
-        pub.put(b'{"t": 0.05, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
-        th.join(timeout=60)
+            th = threading.Thread(target=ask)
+            th.start()
+            # The NaN must come while the path is planned: when simulated time stands still
+            # (the stream is held for the plan), not after a fixed sleep. A busy host can
+            # stall the stream too, and the request then reaches the service after the NaN
+            # (refused as fault_active): not the case under test, so clear it and try again.
+            _until_time_stands_still(run)
+            pub.put(b'{"t": 0.05, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')
+            th.join(timeout=60)
+            if getattr(result.get("error"), "code", None) != "fault_active" or attempt == 2:
+                break
+            _until_reset(run)
         assert getattr(result.get("error"), "code", None) == "planning_failed", result
         t0 = run.drives()["t"]
         deadline = time.monotonic() + 10
