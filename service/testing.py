@@ -43,14 +43,26 @@ class SimRobot(SimRun):
     def feedback(self) -> dict[str, np.ndarray]:
         """Every feedback sample up to now: ``t`` (N,), ``q`` and ``qd`` (N, 6) as
         measured, ``true_position`` (N, 3) and ``true_rotation`` (N, 3, 3) of the plant."""
-        # The drives' own frames (not repeats, nor what a test itself published there)
-        frames = [
-            m["frame"] for m in self.stack.seen("feedback")
-            if not m.get("repeat") and "true_position" in m.get("frame", {})
-        ]  # fmt: skip
+        # The drives' own frames (not what a test itself published there), each sample once:
+        # a repeat adds only what the recorder missed (a fresh stack's t = 0, published
+        # before the recorder joined, arrives as a repeat).
+        keys = ("t", "q", "qd", "true_position", "true_rotation")
+        frames, last = [], -np.inf
+        for m in self.stack.seen("feedback"):
+            f = m.get("frame", {})
+            if m.get("repeat") and "true_position" in m:  # a repeat is its last sample
+                f = {k: [m[k]] for k in keys}
+            if "true_position" not in f:
+                continue
+            t = np.asarray(f["t"], dtype=float).reshape(-1)
+            new = t > last + 1e-12
+            if m.get("repeat") and not new.any():
+                continue
+            frames.append({k: np.asarray(f[k], dtype=float).reshape(len(t), -1)[new] for k in keys})
+            last = max(last, float(t[-1]))
 
         def column(key: str, width: int) -> np.ndarray:
-            rows = [np.asarray(f[key], dtype=float).reshape(-1, width) for f in frames]
+            rows = [f[key].reshape(-1, width) for f in frames]
             return np.concatenate(rows) if rows else np.empty((0, width))
 
         return {

@@ -31,6 +31,7 @@ def test_a_move_arrives(robot: SimRobot) -> None:
     fb = robot.feedback()
     assert abs(p[1] - 0.1) < 1e-5 and fb["t"][-1] == robot.t
     # The feedback is every 1 ms sample from 0 on, and its true pose ends where p is.
+    assert fb["t"][0] == 0.0
     np.testing.assert_allclose(np.diff(fb["t"]), 1e-3, atol=1e-9)
     np.testing.assert_allclose(fb["true_position"][-1], p, atol=1e-12)
 
@@ -45,7 +46,7 @@ def test_a_new_world_forgets_the_old_one(tmp_path: Path) -> None:
         assert robot.wait(reply["motion_id"])["event"] == "motion_finished"
         robot.advance(0.1)
         fb = robot.feedback()
-        after = fb["t"] > robot.t0  # a fresh stack's recorder joins after the sample at 0
+        after = fb["t"] > robot.t0  # from the world's first step on
         return {"t": fb["t"][after] - robot.t0, "q": fb["q"][after], "qd": fb["qd"][after]}
 
     with sim_robot(tmp_path, plant_args=("--noise", "1e-6", "1e-5")) as robot:
