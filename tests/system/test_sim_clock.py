@@ -52,17 +52,24 @@ def _prrs_run(tmp: Path, script: dict[str, Any] | str) -> tuple[int, dict[str, A
         return out.returncode, out.stdout + out.stderr
 
 
-def test_a_script_gives_the_same_feedback_hash_every_run(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The report of one undisturbed `prrs run --json` of SCRIPT, for the runs to compare."""
+    code, report = _prrs_run(tmp_path_factory.mktemp("first_run"), SCRIPT)
+    assert code == 0, report
+    assert isinstance(report, dict)
+    return report
+
+
+def test_a_script_gives_the_same_feedback_hash_every_run(
+    tmp_path: Path, first_run: dict[str, Any]
+) -> None:
     """`prrs run --json` twice: every step as expected, exit 0, and the same SHA-256 of the
     drives' feedback stream (t, q, q̇ as float64) both times."""
-    reports = []
-    for k in range(2):
-        (tmp_path / str(k)).mkdir()
-        code, report = _prrs_run(tmp_path / str(k), SCRIPT)
-        assert code == 0, report
-        assert isinstance(report, dict)
-        reports.append(report)
-    a, b = reports
+    code, b = _prrs_run(tmp_path, SCRIPT)
+    assert code == 0, b
+    assert isinstance(b, dict)
+    a = first_run
     outcomes = [m["outcome"] for m in a["motions"]]
     assert outcomes == ["replaced", "finished", "finished", "stopped", "finished", "finished"]
     assert a["ok"] and a["clock"] == "sim" and a["sim_time"] > 2.0
@@ -72,30 +79,27 @@ def test_a_script_gives_the_same_feedback_hash_every_run(tmp_path: Path) -> None
     assert home["final_position_error"] < 1e-5 and home["max_following_error"] < 1e-4
 
 
-def test_a_service_stalled_for_2_s_mid_motion_changes_nothing(tmp_path: Path) -> None:
+def test_a_service_stalled_for_2_s_mid_motion_changes_nothing(
+    tmp_path: Path, first_run: dict[str, Any]
+) -> None:
     """SIGSTOP of the service for 2 s mid-motion: simulated time waits for it, no fault,
-    and the feedback hash equals an undisturbed run's."""
-    steps = parse_script(SCRIPT)
-    digests = []
-    for stall in (False, True):
-        with SimRun(tmp_path / f"stall{stall}") as run:
-            if stall:
-                proc = run.stack.procs["serve"]
+    and the feedback hash equals an undisturbed run's (`prrs run` plays scripts on the same
+    runner)."""
+    with SimRun(tmp_path) as run:
+        proc = run.stack.procs["serve"]
 
-                def freeze(p: subprocess.Popen[bytes] = proc) -> None:
-                    time.sleep(0.3)  # the first motion is running by then
-                    p.send_signal(signal.SIGSTOP)
-                    time.sleep(2.0)
-                    p.send_signal(signal.SIGCONT)
+        def freeze() -> None:
+            time.sleep(0.3)  # the first motion is running by then
+            proc.send_signal(signal.SIGSTOP)
+            time.sleep(2.0)
+            proc.send_signal(signal.SIGCONT)
 
-                th = threading.Thread(target=freeze)
-                th.start()
-            report = run_script(run, steps, ROBOT)
-            if stall:
-                th.join()
-            assert report.ok and report.fault is None, report.to_dict()
-            digests.append(report.feedback_sha256)
-    assert digests[0] == digests[1]
+        th = threading.Thread(target=freeze)
+        th.start()
+        report = run_script(run, parse_script(SCRIPT), ROBOT)
+        th.join()
+    assert report.ok and report.fault is None, report.to_dict()
+    assert report.feedback_sha256 == first_run["feedback_sha256"]
 
 
 @pytest.mark.parametrize(
