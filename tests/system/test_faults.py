@@ -179,10 +179,12 @@ def test_a_jump_in_feedback_trips_following_error(tmp_path: Path) -> None:
         # A sample the service has a setpoint for: the first feedback (t = 0, before any
         # setpoint) is not checked against anything, and under load it can still be the
         # newest one seen here when the stack is ready (a flaky "no fault event").
+        # (The stack is ready once the service has feedback; this process's recorder may
+        # not have any yet.)
         deadline = time.monotonic() + 10
         while True:
             with s._lock:
-                fb = dict(s.feedback[-1])
+                fb = dict(s.feedback[-1]) if s.feedback else {"t": -math.inf}
                 first_cmd = s.cmd[0]["samples"][0]["t"] if s.cmd else math.inf
             if fb["t"] >= first_cmd or time.monotonic() > deadline:
                 break
