@@ -88,7 +88,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         )
     observers: list[Callable[[str, dict[str, Any]], None]] = [] if recorder is None else [recorder]
     try:
-        with open_session(config_from_args(args, "service")) as session:
+        # The service needs no connection the moment it opens (peers that connect later
+        # learn its queryables then, and it holds until the drives' first feedback): not
+        # waiting saves zenoh's scouting delay, 0.16 s of every start measured.
+        with open_session(config_from_args(args, "service", wait_for_peers=False)) as session:
             svc = MotionService(
                 robot, session, args.robot_id, cfg, observers=observers, planners=planners
             )
