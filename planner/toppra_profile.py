@@ -112,30 +112,28 @@ class _Interval(AbstractGeometricPath):
 
 
 class _PathConstraint(LinearConstraint):
-    """toppra's canonical linear constraint a u + b x + c ≤ g with F = I (identical at every
-    gridpoint), plus x ≤ x_max; every row precomputed, vectorized over the gridpoints."""
+    """toppra's canonical linear constraint F (a u + b x + c) ≤ g with one F at every
+    gridpoint (``identical``), plus x ≤ x_max. F maps a few coefficients per gridpoint to
+    every row (:func:`_rows`): toppra forms F a, F b, F c once, as a product of that low
+    rank, which stays small enough for the BLAS to do it in one thread."""
 
-    def __init__(self, a: Array, b: Array, c: Array, g: Array, xmax: Array) -> None:
+    def __init__(self, a: Array, b: Array, c: Array, F: Array, g: Array, xmax: Array) -> None:
         super().__init__()
         self.discretization_type = DiscretizationType.Collocation
         self.identical = True
-        self._a, self._b, self._c, self._g = a, b, c, g
+        self._a, self._b, self._c, self._F, self._g = a, b, c, F, g
         self._xbound = np.column_stack([np.zeros_like(xmax), xmax])
 
     def compute_constraint_params(
         self, path: object, gridpoints: Array
     ) -> tuple[Array, Array, Array, Array, Array, None, Array]:
-        F = np.eye(self._a.shape[1])
-        return self._a, self._b, self._c, F, self._g, None, self._xbound
+        return self._a, self._b, self._c, self._F, self._g, None, self._xbound
 
 
-def _polygon_rows(y1: Array, y2: Array) -> tuple[Array, Array]:
-    """Coefficients (M, m) on u and x of the m facets circumscribing |y1 u + y2 x| ≤ 1.
-
-    |w|² = (u, x) G (u, x)ᵀ with G = [y1 y2]ᵀ[y1 y2] = V Λ Vᵀ; facets n_j · Λ^½ Vᵀ (u, x)
-    ≤ 1, n_j = (cos θ_j, sin θ_j). Eigenvalues, unlike a Cholesky factor, take the
-    degenerate plane (y2 ∥ y1, e.g. a straight line) as it is.
-    """
+def _ellipse_factor(y1: Array, y2: Array) -> Array:
+    """L (M, 2, 2) with |y1 u + y2 x|² = |Lᵀ (u, x)|²: G = [y1 y2]ᵀ[y1 y2] = V Λ Vᵀ,
+    L = V Λ^½. Eigenvalues, unlike a Cholesky factor, take the degenerate plane (y2 ∥ y1,
+    e.g. a straight line) as it is."""
     G = np.stack(
         [
             np.stack([np.sum(y1 * y1, 1), np.sum(y1 * y2, 1)], -1),
@@ -144,11 +142,63 @@ def _polygon_rows(y1: Array, y2: Array) -> tuple[Array, Array]:
         -2,
     )
     lam, V = np.linalg.eigh(G)
-    L = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # columns √λ_i v_i
+    out: Array = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # columns √λ_i v_i
+    return out
+
+
+def _polygon() -> Array:
+    """The outward normals n_j (m, 2) of the m-gon circumscribing the disc |Lᵀ (u, x)| ≤ B,
+    facets n_j · Lᵀ (u, x) ≤ B: the polygon around the ellipse of |y1 u + y2 x| ≤ B."""
     th = 2 * np.pi * np.arange(_POLYGON) / _POLYGON
-    n = np.stack([np.cos(th), np.sin(th)], -1)  # (m, 2)
-    rows = np.matmul(L, n.T).transpose(0, 2, 1)  # (M, m, 2): n_j · Λ^½ Vᵀ
-    return rows[..., 0], rows[..., 1]
+    out: Array = np.stack([np.cos(th), np.sin(th)], -1)
+    return out
+
+
+def _rows(
+    d: PathDerivatives, b: dict[str, float], xmax: Array
+) -> tuple[Array, Array, Array, Array, Array]:
+    """a, b, c (M, 16) and F (r, 16), g (r,): toppra's rows F (a u + b x + c) ≤ g.
+
+    Per gridpoint the coefficients are q', q'' (slider accelerations), the force's a_τ,
+    b_τ, c_τ and the two ellipse factors' rows (:func:`_ellipse_factor`); F takes them to
+    ± each slider acceleration and force and to the facets of both polygons. A slider row
+    that cannot bind anywhere on the path is left out, exactly: on the feasible set
+    x ∈ [0, x_max] and, by the platform's polygons (inside |w| ≤ B / cos(π/m)),
+    |u| ≤ (B / cos(π/m) + |y''| x_max) / |y'|, so |q' u + q'' x| ≤ |q'| u_max + |q''| x_max
+    (and |c_τ| more for a force); where that stays within the bound at every gridpoint,
+    the row is redundant."""
+    Lp, Lw = _ellipse_factor(d.p1, d.p2), _ellipse_factor(d.w1, d.w2)
+    zero6, zero2 = np.zeros_like(d.q1), np.zeros((len(d.q1), 2))
+    a = np.concatenate([d.q1, d.fu, Lp[:, 0], Lw[:, 0]], axis=1)
+    bb = np.concatenate([d.q2, d.fx, Lp[:, 1], Lw[:, 1]], axis=1)
+    c = np.concatenate([zero6, d.f0, zero2, zero2], axis=1)
+    n = _polygon()
+    eye, m = np.eye(6), len(n)
+    F = np.zeros((24 + 2 * m, 16))
+    F[0:6, 0:6], F[6:12, 0:6] = eye, -eye
+    F[12:18, 6:12], F[18:24, 6:12] = eye, -eye
+    F[24 : 24 + m, 12:14], F[24 + m :, 14:16] = n, n
+    g = np.concatenate([
+        np.full(12, b["slider_acceleration"]), np.full(12, b["slider_force"]),
+        np.full(m, b["platform_acceleration"]), np.full(m, b["platform_angular_acceleration"]),
+    ])  # fmt: skip
+    # The largest |u| the platform's polygons leave, wherever the speed is bounded.
+    wide = 1.0 / np.cos(np.pi / m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_max = np.minimum(
+            (b["platform_acceleration"] * wide + np.linalg.norm(d.p2, axis=1) * xmax)
+            / np.linalg.norm(d.p1, axis=1),
+            (b["platform_angular_acceleration"] * wide + np.linalg.norm(d.w2, axis=1) * xmax)
+            / np.linalg.norm(d.w1, axis=1),
+        )
+    u_max = np.where(np.isfinite(u_max) & (xmax < 1e11), u_max, np.inf)[:, None]
+    with np.errstate(invalid="ignore"):
+        reach_acc = np.abs(d.q1) * u_max + np.abs(d.q2) * xmax[:, None]
+        reach_force = np.abs(d.fu) * u_max + np.abs(d.fx) * xmax[:, None] + np.abs(d.f0)
+    binds_acc = ~np.all(reach_acc <= b["slider_acceleration"], axis=0)  # NaN (0·inf) binds
+    binds_force = ~np.all(reach_force <= b["slider_force"], axis=0)
+    keep = np.concatenate([binds_acc, binds_acc, binds_force, binds_force, np.ones(2 * m, bool)])
+    return a, bb, c, F[keep], g[keep]
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,21 +258,9 @@ def toppra_profile(grid: Array, d: PathDerivatives, b: dict[str, float]) -> Topp
     """Time-optimal rest-to-rest profile without jerk limits (TOPPRA, seidel solver)."""
     cap = speed_cap(d, b)
     xmax = np.minimum(cap, 1e6) ** 2
-    pa, pb = _polygon_rows(d.p1, d.p2)
-    wa, wb = _polygon_rows(d.w1, d.w2)
-    zero6, zerom = np.zeros_like(d.q1), np.zeros_like(pa)
-    a = np.concatenate([d.q1, -d.q1, d.fu, -d.fu, pa, wa], axis=1)
-    bb = np.concatenate([d.q2, -d.q2, d.fx, -d.fx, pb, wb], axis=1)
-    c = np.concatenate([zero6, zero6, d.f0, -d.f0, zerom, zerom], axis=1)
-    m = pa.shape[1]
-    g = np.concatenate([
-        np.full(12, b["slider_acceleration"]),
-        np.full(12, b["slider_force"]),
-        np.full(m, b["platform_acceleration"]),
-        np.full(m, b["platform_angular_acceleration"]),
-    ])  # fmt: skip
+    a, bb, c, F, g = _rows(d, b, xmax)
     algo = TOPPRA(
-        [_PathConstraint(a, bb, c, g, xmax)],
+        [_PathConstraint(a, bb, c, F, g, xmax)],
         _Interval(float(grid[-1])),
         gridpoints=grid,
         solver_wrapper="seidel",
