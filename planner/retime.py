@@ -441,11 +441,17 @@ class TimeQP:
         self.colmap = np.cumsum(~self.fixed) - 1
         self.active_a = np.zeros(14, dtype=bool)
         self.active_j = np.zeros(8, dtype=bool)
+        # The point rows in the QP, per channel: a row below _KEEP of its bound at the
+        # reference is left out until it reaches that (the candidate is checked at every
+        # point, and the sampled check has the last word); once in, it stays in.
+        self.rows_cap: Array | None = None
+        self.rows_acc: Array | None = None
+        self.rows_jerk: Array | None = None
         self.pinned = False  # whether the knot crossings keep their intervals
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
         self._kept: Index = np.zeros(0, dtype=np.intp)
-        self._shape: bytes = b""
+        self._row_ids: Index = np.zeros(0, dtype=np.intp)
         self._y: Array | None = None
         self._rho = _RHO
         self.iterations = self.setups = self.solves = 0
@@ -496,13 +502,37 @@ class TimeQP:
         lo: list[Array] = []
         hi: list[Array] = []
         per: list[tuple[int, int]] = []  # (rows, entries per row) of each block
+        # Every row's number among all rows the QP could have (increasing): the duals of
+        # the rows a new sparsity keeps carry over to it.
+        ids: list[Index] = []
+        top = [0]
 
-        def block(c: Index, v: Array, lo_: Array, hi_: Array, width: int) -> None:
+        def block(
+            c: Index, v: Array, lo_: Array, hi_: Array, width: int, at: Index | None = None,
+            span: int = 0,
+        ) -> None:  # fmt: skip
             cols.append(c)
             vals.append(v)
             lo.append(lo_)
             hi.append(hi_)
             per.append((len(lo_), width))
+            ids.append(top[0] + (np.arange(len(lo_)) if at is None else at))
+            top[0] += len(lo_) if at is None else span
+
+        def rows_in(on: Array, ratio: Array, first: int) -> Array:
+            # The rows kept: near their bound now or before, and every crossing's.
+            on |= ratio > _KEEP
+            on[..., first:] = True
+            return on
+
+        def point_block(
+            c: Index, v: Array, lo_: Array, hi_: Array, on: Array, chans: Index, n_ch: int
+        ) -> None:
+            keep = on.ravel()
+            c2, v2 = c.reshape(-1, 5)[keep], v.reshape(-1, 5)[keep]
+            P = on.shape[-1]
+            at = (chans[:, None] * P + np.arange(P)).ravel()[keep]
+            block(c2.ravel(), v2.ravel(), lo_[keep], hi_[keep], 5, at, n_ch * P)
 
         # Integration: s_k+1 − s_k − Δ σ_k − Δ²/3 α_k − Δ²/6 α_k+1 = 0, and σ likewise.
         block(
@@ -546,7 +576,14 @@ class TimeQP:
         bounded = lin.cap < 100.0 * V / T_r
         cap = np.where(bounded, lin.cap, 0.0)
         c, v = self._point_rows(cp, zero, np.ones(len(cp.k)), zero, zero, -cap)
-        block(c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), 5)
+        if self.rows_cap is None:
+            self.rows_cap = np.zeros(len(cp.k), dtype=bool)
+        near = np.where(bounded, cp.v / np.maximum(cap * T_r, 1e-300), 0.0)
+        on_c = rows_in(self.rows_cap, near, 2 * K + 1)
+        point_block(
+            c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), on_c[None],
+            np.zeros(1, dtype=np.intp), 1,
+        )  # fmt: skip
         mid = _Points.of(k, np.full(K, d / 2), ref, d)
         c, v = self._point_rows(mid, 0 * one, one, 0 * one, 0 * one, 0 * one)
         block(c, v, np.zeros(K), np.full(K, np.inf), 5)
@@ -569,7 +606,12 @@ class TimeQP:
         c, v = self._point_rows(pa, c_s, c_v, c_a, 0 * c_a, c_t)
         base = c_s * ss + c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
         lim = np.maximum(1.0, np.abs(y0))  # gravity alone may sit at the bound
-        block(c, v, base - lim, base + lim, 5)
+        if self.rows_acc is None:
+            self.rows_acc = np.zeros((14, len(pa.k)), dtype=bool)
+        on_a = self.rows_acc[ma]
+        on_a = rows_in(on_a, (np.abs(g_dyn + y0) / lim).reshape(len(ma), -1), 2 * K + 1)
+        self.rows_acc[ma] = on_a
+        point_block(c, v, base - lim, base + lim, on_a, ma, 14)
         # Jerks g = (y1 α' + 3 y2 σ α + y3 σ³)/T³ ∈ [−1, 1], linearized likewise.
         pj = lin.jerk_pts
         z1, z2, z3 = (x[:, mj].T.ravel() for x in lin.jerk)
@@ -584,7 +626,11 @@ class TimeQP:
         c_s = np.where(at_knot, -dg / np.maximum(sv, 1e-12), c_s)
         c, v = self._point_rows(pj, c_s, c_v, c_a, c_j, c_t)
         base = c_s * ss + c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
-        block(c, v, base - 1.0, base + 1.0, 5)
+        if self.rows_jerk is None:
+            self.rows_jerk = np.zeros((8, len(pj.k)), dtype=bool)
+        on_j = rows_in(self.rows_jerk[mj], np.abs(g).reshape(len(mj), -1), 3 * K)
+        self.rows_jerk[mj] = on_j
+        point_block(c, v, base - 1.0, base + 1.0, on_j, mj, 8)
 
         starts = np.concatenate([[0], np.cumsum([r for r, _ in per])])
         rows = np.concatenate(
@@ -604,7 +650,10 @@ class TimeQP:
             vals_a[~free] * (self.x_fixed - z_s)[cols_a[~free]],
             minlength=len(l_all),
         )
-        key = b"".join(x.tobytes() for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k))
+        key = b"".join(
+            x.tobytes()
+            for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k, on_c, on_a, on_j)
+        )
         new = key != self._key or self._solver is None
         if new:
             kept = np.unique(rows[free])
@@ -622,14 +671,18 @@ class TimeQP:
         q = -w * z_ref
         q[-1] += 1.0  # minimize T
         solver = self._solver
-        # A new sparsity that only moved points between intervals (a knot crossing into
-        # the next one) keeps the rows in the same order: the last duals and step size
-        # still fit them, and the new workspace starts warm.
-        shape = b"".join(x.tobytes() for x in (self.active_a, self.active_j)) + bytes(
-            str(len(self._kept)), "ascii"
-        )
-        carried = new and self._y is not None and shape == self._shape
+        # A new sparsity (a knot crossing moved into the next interval, rows came near
+        # their bounds) keeps the rows it had, in the same order: their last duals and the
+        # step size still fit them, and the new workspace starts warm (a new row at 0).
+        row_ids = np.concatenate(ids)[self._kept]
+        carried = new and self._y is not None
         cold = new and not carried
+        y0 = None
+        if carried and self._y is not None:
+            old = self._row_ids
+            pos = np.minimum(np.searchsorted(old, row_ids), len(old) - 1)
+            same = old[pos] == row_ids
+            y0 = np.where(same, self._y[pos], 0.0)
         if new or solver is None:
             A.data = Ax
             solver = self._solver = osqp.OSQP(algebra="builtin")  # no search for others
@@ -639,11 +692,11 @@ class TimeQP:
                 rho=self._rho if carried else _RHO, adaptive_rho_interval=25,
                 check_termination=5,
             )  # fmt: skip
-            if carried:
-                solver.warm_start(x=z_ref, y=self._y)
+            if y0 is not None:
+                solver.warm_start(x=z_ref, y=y0)
             else:
                 solver.warm_start(x=z_ref)
-            self._key, self._shape = key, shape
+            self._key, self._row_ids = key, row_ids
             self.setups += 1
         else:
             solver.update(q=q, l=l_, u=u_, Ax=Ax)
