@@ -58,6 +58,7 @@ from planner.toppra_profile import PathDerivatives, TermsAt, ToppraProfile, spee
 
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
+Mask = NDArray[np.bool_]
 
 _KEEP = 0.6  # a slider channel below this share of its bound everywhere is left out of the QP
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
@@ -444,9 +445,9 @@ class TimeQP:
         # The point rows in the QP, per channel: a row below _KEEP of its bound at the
         # reference is left out until it reaches that (the candidate is checked at every
         # point, and the sampled check has the last word); once in, it stays in.
-        self.rows_cap: Array | None = None
-        self.rows_acc: Array | None = None
-        self.rows_jerk: Array | None = None
+        self.rows_cap: Mask | None = None
+        self.rows_acc: Mask | None = None
+        self.rows_jerk: Mask | None = None
         self.pinned = False  # whether the knot crossings keep their intervals
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
@@ -519,14 +520,14 @@ class TimeQP:
             ids.append(top[0] + (np.arange(len(lo_)) if at is None else at))
             top[0] += len(lo_) if at is None else span
 
-        def rows_in(on: Array, ratio: Array, first: int) -> Array:
+        def rows_in(on: Mask, ratio: Array, first: int) -> Mask:
             # The rows kept: near their bound now or before, and every crossing's.
             on |= ratio > _KEEP
             on[..., first:] = True
             return on
 
         def point_block(
-            c: Index, v: Array, lo_: Array, hi_: Array, on: Array, chans: Index, n_ch: int
+            c: Index, v: Array, lo_: Array, hi_: Array, on: Mask, chans: Index, n_ch: int
         ) -> None:
             keep = on.ravel()
             c2, v2 = c.reshape(-1, 5)[keep], v.reshape(-1, 5)[keep]
@@ -651,8 +652,7 @@ class TimeQP:
             minlength=len(l_all),
         )
         key = b"".join(
-            x.tobytes()
-            for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k, on_c, on_a, on_j)
+            x.tobytes() for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k, on_c, on_a, on_j)
         )
         new = key != self._key or self._solver is None
         if new:
