@@ -114,7 +114,7 @@ class _Interval(AbstractGeometricPath):
 class _PathConstraint(LinearConstraint):
     """toppra's canonical linear constraint F (a u + b x + c) ≤ g with one F at every
     gridpoint (``identical``), plus x ≤ x_max. F maps a few coefficients per gridpoint to
-    every row (:func:`_rows`): toppra forms F a, F b, F c once, as a product of that low
+    every row (:func:`toppra_rows`): toppra forms F a, F b, F c once, as a product of that low
     rank, which stays small enough for the BLAS to do it in one thread."""
 
     def __init__(self, a: Array, b: Array, c: Array, F: Array, g: Array, xmax: Array) -> None:
@@ -154,8 +154,8 @@ def _polygon() -> Array:
     return out
 
 
-def _rows(
-    d: PathDerivatives, b: dict[str, float], xmax: Array
+def toppra_rows(
+    d: PathDerivatives, b: dict[str, float], xmax: Array, *, prune: bool = True
 ) -> tuple[Array, Array, Array, Array, Array]:
     """a, b, c (M, 16) and F (r, 16), g (r,): toppra's rows F (a u + b x + c) ≤ g.
 
@@ -166,7 +166,7 @@ def _rows(
     x ∈ [0, x_max] and, by the platform's polygons (inside |w| ≤ B / cos(π/m)),
     |u| ≤ (B / cos(π/m) + |y''| x_max) / |y'|, so |q' u + q'' x| ≤ |q'| u_max + |q''| x_max
     (and |c_τ| more for a force); where that stays within the bound at every gridpoint,
-    the row is redundant."""
+    the row is redundant (``prune=False`` keeps it all the same)."""
     Lp, Lw = _ellipse_factor(d.p1, d.p2), _ellipse_factor(d.w1, d.w2)
     zero6, zero2 = np.zeros_like(d.q1), np.zeros((len(d.q1), 2))
     a = np.concatenate([d.q1, d.fu, Lp[:, 0], Lw[:, 0]], axis=1)
@@ -198,6 +198,7 @@ def _rows(
     binds_acc = ~np.all(reach_acc <= b["slider_acceleration"], axis=0)  # NaN (0·inf) binds
     binds_force = ~np.all(reach_force <= b["slider_force"], axis=0)
     keep = np.concatenate([binds_acc, binds_acc, binds_force, binds_force, np.ones(2 * m, bool)])
+    keep |= not prune
     return a, bb, c, F[keep], g[keep]
 
 
@@ -254,11 +255,14 @@ class ToppraProfile:
         )
 
 
-def toppra_profile(grid: Array, d: PathDerivatives, b: dict[str, float]) -> ToppraProfile:
-    """Time-optimal rest-to-rest profile without jerk limits (TOPPRA, seidel solver)."""
+def toppra_profile(
+    grid: Array, d: PathDerivatives, b: dict[str, float], *, prune: bool = True
+) -> ToppraProfile:
+    """Time-optimal rest-to-rest profile without jerk limits (TOPPRA, seidel solver), from
+    the rows of :func:`toppra_rows`."""
     cap = speed_cap(d, b)
     xmax = np.minimum(cap, 1e6) ** 2
-    a, bb, c, F, g = _rows(d, b, xmax)
+    a, bb, c, F, g = toppra_rows(d, b, xmax, prune=prune)
     algo = TOPPRA(
         [_PathConstraint(a, bb, c, F, g, xmax)],
         _Interval(float(grid[-1])),
