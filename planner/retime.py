@@ -449,6 +449,9 @@ class TimeQP:
         self.rows_acc: Mask | None = None
         self.rows_jerk: Mask | None = None
         self.pinned = False  # whether the knot crossings keep their intervals
+        # The proximal weight on T: the largest step down in T one QP takes is Tsc / w_T.
+        self.w_T = _W_PROX_T
+        self._w_T_set = _W_PROX_T  # the weight the workspace has
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
         self._kept: Index = np.zeros(0, dtype=np.intp)
@@ -699,8 +702,12 @@ class TimeQP:
             self._key, self._row_ids = key, row_ids
             self.setups += 1
         else:
-            solver.update(q=q, l=l_, u=u_, Ax=Ax)
+            if self.w_T != self._w_T_set:
+                solver.update(q=q, l=l_, u=u_, Ax=Ax, Px=w)
+            else:
+                solver.update(q=q, l=l_, u=u_, Ax=Ax)
             solver.warm_start(x=z_ref)  # the positions' steps start from 0 (duals kept)
+        self._w_T_set = self.w_T
         # A cold start (new rows) gets more ADMM iterations than a warm one.
         solver.update_settings(max_iter=_MAX_ADMM * (4 if cold else 1))
         res = solver.solve(raise_error=False)
@@ -717,7 +724,7 @@ class TimeQP:
         K1 = self.K + 1
         w = np.concatenate([
             np.full(K1, 1e-9), np.full(K1, _W_PROX * _W_SPEED / K1), np.full(K1, _W_PROX / K1),
-            [_W_PROX_T],
+            [self.w_T],
         ])  # fmt: skip
         out: Array = w[~self.fixed]
         return out
@@ -922,6 +929,10 @@ def _sqp(
             continue
         qp.pinned = False
         dT = abs(T_c - T) / T
+        # A good step down in T as far as the proximal weight lets it: the duration is
+        # still far from where the constraints hold it, so the next may go twice as far
+        # (a step that went worse, or not so far, restores it).
+        capped = T - T_c >= 0.9 * qp.Tsc / qp.w_T
         # How much of the violation the QP promised to remove did go (it promised all).
         good = worst_c <= slack or (worst > slack and (worst - worst_c) > 0.5 * (worst - 1.0))
         bad = worst_c > 1.0 + _REJECT and not (
@@ -961,6 +972,7 @@ def _sqp(
             trust = _resized(trust, 0.5, trust0)
         elif good:
             trust = _resized(trust, 1.5, trust0)
+        qp.w_T = max(qp.w_T / 2, _W_PROX_T / 8) if (good and capped) else _W_PROX_T
         settled = settled + 1 if dT <= _TOL_T and change < 10 * _TOL_SQP else 0
         # Converged: the duration has settled and every constraint holds at its points, or
         # is a hair over where the profile's shape keeps moving within ADMM's tolerance (the
