@@ -17,7 +17,13 @@
    reference, so a fixed point meets the true constraints at its points. Speeds are
    exactly linear: σ ≤ cap·T. The objective
    minimizes T plus a proximal term on the shape; a trust region accepts or rejects the
-   steps (:func:`_sqp`). Every iterate also gives a feasible profile at once: its own
+   steps (:func:`_sqp`). The proximal weight on T caps a QP's step down in T; after a good
+   step as far as that cap it halves (to ``_W_PROX_T``/8), so a duration far from where the
+   constraints hold it comes down in a few QPs, and any other step restores it. Only the
+   point rows near their bound are in the QP (above ``_KEEP`` of it at some reference:
+   they stay in once in, and the candidate is checked at every point), so ADMM works on
+   the rows where limits bind; a new sparsity carries the duals of the rows it keeps.
+   Every iterate also gives a feasible profile at once: its own
    shape, slowed by the time scaling that makes its true constraints hold at the points
    (:func:`_fitted`). The SQP stops on the optimality gap: toppra's time-optimal
    duration T* without jerk limits is a lower bound, so a fitted duration T_f within
@@ -60,7 +66,7 @@ Array = NDArray[np.float64]
 Index = NDArray[np.intp]
 Mask = NDArray[np.bool_]
 
-_KEEP = 0.6  # a slider channel below this share of its bound everywhere is left out of the QP
+_KEEP = 0.6  # a slider channel (everywhere) or a point row below this share of its bound: out
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
 _PER_RAMP = 3  # QP intervals per ramp time (the platform's acceleration over its jerk)
 _NODES = (24, 400)  # fewest and most QP intervals

@@ -8,7 +8,9 @@ without jerk limits, from linear constraints on (u, x) = (s̈, ṡ²) at the gri
 Slider and platform speeds bound x; slider accelerations q' u + q'' x, slider forces
 a_τ u + b_τ x + c_τ and the platform's translational and angular accelerations bound
 (u, x), a norm |y' u + y'' x| ≤ B by the 32-gon circumscribing its ellipse, so toppra's
-duration is a lower bound (at most 0.5 % optimistic). It is the baseline of the
+duration is a lower bound (at most 0.5 % optimistic). A slider row that cannot bind
+anywhere on the path is left out (:func:`toppra_rows`), which changes nothing but the
+work. It is the baseline of the
 benchmark, and its profile, smoothed, the first reference of the jerk-limited SQP
 (:mod:`planner.retime`).
 """
