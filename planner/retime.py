@@ -17,7 +17,13 @@
    reference, so a fixed point meets the true constraints at its points. Speeds are
    exactly linear: σ ≤ cap·T. The objective
    minimizes T plus a proximal term on the shape; a trust region accepts or rejects the
-   steps (:func:`_sqp`). Every iterate also gives a feasible profile at once: its own
+   steps (:func:`_sqp`). The proximal weight on T caps a QP's step down in T; after a good
+   step as far as that cap it halves (to ``_W_PROX_T``/8), so a duration far from where the
+   constraints hold it comes down in a few QPs, and any other step restores it. Only the
+   point rows near their bound are in the QP (above ``_KEEP`` of it at some reference:
+   they stay in once in, and the candidate is checked at every point), so ADMM works on
+   the rows where limits bind; a new sparsity carries the duals of the rows it keeps.
+   Every iterate also gives a feasible profile at once: its own
    shape, slowed by the time scaling that makes its true constraints hold at the points
    (:func:`_fitted`). The SQP stops on the optimality gap: toppra's time-optimal
    duration T* without jerk limits is a lower bound, so a fitted duration T_f within
@@ -58,8 +64,9 @@ from planner.toppra_profile import PathDerivatives, TermsAt, ToppraProfile, spee
 
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
+Mask = NDArray[np.bool_]
 
-_KEEP = 0.6  # a slider channel below this share of its bound everywhere is left out of the QP
+_KEEP = 0.6  # a slider channel (everywhere) or a point row below this share of its bound: out
 _MARGIN = 2e-3  # every bound is planned this much inside, for OSQP and between the points
 _PER_RAMP = 3  # QP intervals per ramp time (the platform's acceleration over its jerk)
 _NODES = (24, 400)  # fewest and most QP intervals
@@ -441,11 +448,20 @@ class TimeQP:
         self.colmap = np.cumsum(~self.fixed) - 1
         self.active_a = np.zeros(14, dtype=bool)
         self.active_j = np.zeros(8, dtype=bool)
+        # The point rows in the QP, per channel: a row below _KEEP of its bound at the
+        # reference is left out until it reaches that (the candidate is checked at every
+        # point, and the sampled check has the last word); once in, it stays in.
+        self.rows_cap: Mask | None = None
+        self.rows_acc: Mask | None = None
+        self.rows_jerk: Mask | None = None
         self.pinned = False  # whether the knot crossings keep their intervals
+        # The proximal weight on T: the largest step down in T one QP takes is Tsc / w_T.
+        self.w_T = _W_PROX_T
+        self._w_T_set = _W_PROX_T  # the weight the workspace has
         self._key: bytes | None = None
         self._solver: osqp.OSQP | None = None
         self._kept: Index = np.zeros(0, dtype=np.intp)
-        self._shape: bytes = b""
+        self._row_ids: Index = np.zeros(0, dtype=np.intp)
         self._y: Array | None = None
         self._rho = _RHO
         self.iterations = self.setups = self.solves = 0
@@ -496,13 +512,37 @@ class TimeQP:
         lo: list[Array] = []
         hi: list[Array] = []
         per: list[tuple[int, int]] = []  # (rows, entries per row) of each block
+        # Every row's number among all rows the QP could have (increasing): the duals of
+        # the rows a new sparsity keeps carry over to it.
+        ids: list[Index] = []
+        top = [0]
 
-        def block(c: Index, v: Array, lo_: Array, hi_: Array, width: int) -> None:
+        def block(
+            c: Index, v: Array, lo_: Array, hi_: Array, width: int, at: Index | None = None,
+            span: int = 0,
+        ) -> None:  # fmt: skip
             cols.append(c)
             vals.append(v)
             lo.append(lo_)
             hi.append(hi_)
             per.append((len(lo_), width))
+            ids.append(top[0] + (np.arange(len(lo_)) if at is None else at))
+            top[0] += len(lo_) if at is None else span
+
+        def rows_in(on: Mask, ratio: Array, first: int) -> Mask:
+            # The rows kept: near their bound now or before, and every crossing's.
+            on |= ratio > _KEEP
+            on[..., first:] = True
+            return on
+
+        def point_block(
+            c: Index, v: Array, lo_: Array, hi_: Array, on: Mask, chans: Index, n_ch: int
+        ) -> None:
+            keep = on.ravel()
+            c2, v2 = c.reshape(-1, 5)[keep], v.reshape(-1, 5)[keep]
+            P = on.shape[-1]
+            at = (chans[:, None] * P + np.arange(P)).ravel()[keep]
+            block(c2.ravel(), v2.ravel(), lo_[keep], hi_[keep], 5, at, n_ch * P)
 
         # Integration: s_k+1 − s_k − Δ σ_k − Δ²/3 α_k − Δ²/6 α_k+1 = 0, and σ likewise.
         block(
@@ -546,7 +586,14 @@ class TimeQP:
         bounded = lin.cap < 100.0 * V / T_r
         cap = np.where(bounded, lin.cap, 0.0)
         c, v = self._point_rows(cp, zero, np.ones(len(cp.k)), zero, zero, -cap)
-        block(c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), 5)
+        if self.rows_cap is None:
+            self.rows_cap = np.zeros(len(cp.k), dtype=bool)
+        near = np.where(bounded, cp.v / np.maximum(cap * T_r, 1e-300), 0.0)
+        on_c = rows_in(self.rows_cap, near, 2 * K + 1)
+        point_block(
+            c, v, np.full(len(cp.k), -np.inf), np.where(bounded, 0.0, np.inf), on_c[None],
+            np.zeros(1, dtype=np.intp), 1,
+        )  # fmt: skip
         mid = _Points.of(k, np.full(K, d / 2), ref, d)
         c, v = self._point_rows(mid, 0 * one, one, 0 * one, 0 * one, 0 * one)
         block(c, v, np.zeros(K), np.full(K, np.inf), 5)
@@ -569,7 +616,12 @@ class TimeQP:
         c, v = self._point_rows(pa, c_s, c_v, c_a, 0 * c_a, c_t)
         base = c_s * ss + c_a * sa + c_v * sv + c_t * T_r - g_dyn - y0
         lim = np.maximum(1.0, np.abs(y0))  # gravity alone may sit at the bound
-        block(c, v, base - lim, base + lim, 5)
+        if self.rows_acc is None:
+            self.rows_acc = np.zeros((14, len(pa.k)), dtype=bool)
+        on_a = self.rows_acc[ma]
+        on_a = rows_in(on_a, (np.abs(g_dyn + y0) / lim).reshape(len(ma), -1), 2 * K + 1)
+        self.rows_acc[ma] = on_a
+        point_block(c, v, base - lim, base + lim, on_a, ma, 14)
         # Jerks g = (y1 α' + 3 y2 σ α + y3 σ³)/T³ ∈ [−1, 1], linearized likewise.
         pj = lin.jerk_pts
         z1, z2, z3 = (x[:, mj].T.ravel() for x in lin.jerk)
@@ -584,7 +636,11 @@ class TimeQP:
         c_s = np.where(at_knot, -dg / np.maximum(sv, 1e-12), c_s)
         c, v = self._point_rows(pj, c_s, c_v, c_a, c_j, c_t)
         base = c_s * ss + c_j * sj + c_a * sa + c_v * sv + c_t * T_r - g
-        block(c, v, base - 1.0, base + 1.0, 5)
+        if self.rows_jerk is None:
+            self.rows_jerk = np.zeros((8, len(pj.k)), dtype=bool)
+        on_j = rows_in(self.rows_jerk[mj], np.abs(g).reshape(len(mj), -1), 3 * K)
+        self.rows_jerk[mj] = on_j
+        point_block(c, v, base - 1.0, base + 1.0, on_j, mj, 8)
 
         starts = np.concatenate([[0], np.cumsum([r for r, _ in per])])
         rows = np.concatenate(
@@ -604,7 +660,9 @@ class TimeQP:
             vals_a[~free] * (self.x_fixed - z_s)[cols_a[~free]],
             minlength=len(l_all),
         )
-        key = b"".join(x.tobytes() for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k))
+        key = b"".join(
+            x.tobytes() for x in (self.active_a, self.active_j, cp.k, pa.k, pj.k, on_c, on_a, on_j)
+        )
         new = key != self._key or self._solver is None
         if new:
             kept = np.unique(rows[free])
@@ -622,14 +680,18 @@ class TimeQP:
         q = -w * z_ref
         q[-1] += 1.0  # minimize T
         solver = self._solver
-        # A new sparsity that only moved points between intervals (a knot crossing into
-        # the next one) keeps the rows in the same order: the last duals and step size
-        # still fit them, and the new workspace starts warm.
-        shape = b"".join(x.tobytes() for x in (self.active_a, self.active_j)) + bytes(
-            str(len(self._kept)), "ascii"
-        )
-        carried = new and self._y is not None and shape == self._shape
+        # A new sparsity (a knot crossing moved into the next interval, rows came near
+        # their bounds) keeps the rows it had, in the same order: their last duals and the
+        # step size still fit them, and the new workspace starts warm (a new row at 0).
+        row_ids = np.concatenate(ids)[self._kept]
+        carried = new and self._y is not None
         cold = new and not carried
+        y0 = None
+        if carried and self._y is not None:
+            old = self._row_ids
+            pos = np.minimum(np.searchsorted(old, row_ids), len(old) - 1)
+            same = old[pos] == row_ids
+            y0 = np.where(same, self._y[pos], 0.0)
         if new or solver is None:
             A.data = Ax
             solver = self._solver = osqp.OSQP(algebra="builtin")  # no search for others
@@ -639,15 +701,19 @@ class TimeQP:
                 rho=self._rho if carried else _RHO, adaptive_rho_interval=25,
                 check_termination=5,
             )  # fmt: skip
-            if carried:
-                solver.warm_start(x=z_ref, y=self._y)
+            if y0 is not None:
+                solver.warm_start(x=z_ref, y=y0)
             else:
                 solver.warm_start(x=z_ref)
-            self._key, self._shape = key, shape
+            self._key, self._row_ids = key, row_ids
             self.setups += 1
         else:
-            solver.update(q=q, l=l_, u=u_, Ax=Ax)
+            if self.w_T != self._w_T_set:
+                solver.update(q=q, l=l_, u=u_, Ax=Ax, Px=w)
+            else:
+                solver.update(q=q, l=l_, u=u_, Ax=Ax)
             solver.warm_start(x=z_ref)  # the positions' steps start from 0 (duals kept)
+        self._w_T_set = self.w_T
         # A cold start (new rows) gets more ADMM iterations than a warm one.
         solver.update_settings(max_iter=_MAX_ADMM * (4 if cold else 1))
         res = solver.solve(raise_error=False)
@@ -664,7 +730,7 @@ class TimeQP:
         K1 = self.K + 1
         w = np.concatenate([
             np.full(K1, 1e-9), np.full(K1, _W_PROX * _W_SPEED / K1), np.full(K1, _W_PROX / K1),
-            [_W_PROX_T],
+            [self.w_T],
         ])  # fmt: skip
         out: Array = w[~self.fixed]
         return out
@@ -869,6 +935,10 @@ def _sqp(
             continue
         qp.pinned = False
         dT = abs(T_c - T) / T
+        # A good step down in T as far as the proximal weight lets it: the duration is
+        # still far from where the constraints hold it, so the next may go twice as far
+        # (a step that went worse, or not so far, restores it).
+        capped = T - T_c >= 0.9 * qp.Tsc / qp.w_T
         # How much of the violation the QP promised to remove did go (it promised all).
         good = worst_c <= slack or (worst > slack and (worst - worst_c) > 0.5 * (worst - 1.0))
         bad = worst_c > 1.0 + _REJECT and not (
@@ -908,6 +978,7 @@ def _sqp(
             trust = _resized(trust, 0.5, trust0)
         elif good:
             trust = _resized(trust, 1.5, trust0)
+        qp.w_T = max(qp.w_T / 2, _W_PROX_T / 8) if (good and capped) else _W_PROX_T
         settled = settled + 1 if dT <= _TOL_T and change < 10 * _TOL_SQP else 0
         # Converged: the duration has settled and every constraint holds at its points, or
         # is a hair over where the profile's shape keeps moving within ADMM's tolerance (the
