@@ -72,18 +72,20 @@ def lowest_priority_thread() -> None:
         pass
 
 
-def realtime_thread() -> None:
+def realtime_thread(priority: int = 10) -> None:
     """Make the calling thread a better real-time citizen.
 
     1 ns timer slack (the default 50 µs makes short sleeps late), and SCHED_FIFO priority
     for this thread only: on a loaded machine a normal-priority thread can wait tens of
     milliseconds for a core, longer than the setpoint lookahead. The interpreter's lock
     switch interval drops to 1 ms so the thread gets the lock back soon after it wakes.
+    ``priority`` 1-99: a bus master's cycle goes above the service's streaming thread
+    (10), whose buffer reaches far ahead.
     """
     sys.setswitchinterval(0.001)
     _prctl(_PR_SET_TIMERSLACK, 1)
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (AttributeError, OSError):
         pass
 

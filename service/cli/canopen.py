@@ -41,6 +41,11 @@ def cmd_canopen(args: argparse.Namespace) -> int:
     from service.drives.canopen.config import load_drives_config
     from service.network import config_from_args, open_session
 
+    from service.realtime import set_nice
+
+    # Ahead of ordinary work, as prrs sim: every thread that may hold the interpreter
+    # lock the cycle thread waits for (zenoh's, the publisher) must get a core soon.
+    set_nice(-15)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     try:
         robot = load_robot(args.robot)

@@ -114,7 +114,7 @@ def test_a_node_dying_mid_move_is_a_fault_and_its_heartbeat_is_missed(tmp_path: 
         inject(robot, at=move["starts_at"] + 0.1, kind="die", node=5)
         fault = robot.wait_event("fault", since_seq=seq)
         df = fault["detail"]["drive_fault"]
-        assert (df["kind"], df["slider"], df["node"]) == ("lost_frames", 4, 5)
+        assert (df["kind"], df["slider"], df["node"]) == ("tpdo_lost", 4, 5)
         robot.wait_event("stopped", since_seq=seq)
         robot.advance(0.5)
         last = robot.stack.latest("feedback")

@@ -79,6 +79,9 @@ class _Cycle(_Schema):
     heartbeat_timeout: Annotated[float, Field(ge=1e-3, le=30)] = 0.3  # consumer [s]
     lost_frames_limit: Annotated[int, Field(ge=1)] = 3  # in a row, per drive: fault
     late_syncs_limit: Annotated[int, Field(ge=1)] = 3  # in a row: fault
+    # Wall clock: how far host stalls may put the cycle behind the service's time [s]
+    # before it is a sync_late fault (real drives: about the SYNCs they tolerate missing)
+    max_lag: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = 0.15
     sdo_timeout: Annotated[float, Field(gt=0, le=10)] = 0.3  # [s] per SDO answer
     # 0x6065/0x6066: just above the service's own limit (5 mm), so the service stops first
     following_error_window: Positive = 6e-3  # [m]
@@ -144,6 +147,7 @@ class DrivesConfig:
     heartbeat_timeout: float
     lost_frames_limit: int
     late_syncs_limit: int
+    max_lag: float
     sdo_timeout: float
     following_error_window: float
     following_error_timeout: float
@@ -211,6 +215,7 @@ def drives_config_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Driv
         heartbeat_timeout=c.heartbeat_timeout,
         lost_frames_limit=c.lost_frames_limit,
         late_syncs_limit=c.late_syncs_limit,
+        max_lag=c.max_lag,
         sdo_timeout=c.sdo_timeout,
         following_error_window=c.following_error_window,
         following_error_timeout=c.following_error_timeout,

@@ -76,6 +76,7 @@ class SimulatedDrive:
         self._overrides = {(ob.IDENTITY, 4): serial, **(overrides or {})}
         self.dead = False  # an injected dead node: silent on the bus
         self.lose_tpdos = 0  # TPDOs still to be lost (injected)
+        self.lose_heartbeats = 0  # heartbeats still to leave out (injected; -1: all)
         self.persistent_fault: int | None = None  # a fault every reset finds again (its code)
         self._sensed = (hardware.offset, 0.0)
         self.reset()
@@ -341,6 +342,9 @@ class SimulatedDrive:
         if period <= 0 or t < self._next_heartbeat - 1e-9:
             return []
         self._next_heartbeat = t + period
+        if self.lose_heartbeats:
+            self.lose_heartbeats -= 1 if self.lose_heartbeats > 0 else 0
+            return []
         return [(0x700 + self.node_id, bytes([self.nmt]))]
 
     def master_heartbeat(self, node_id: int, t: float) -> None:

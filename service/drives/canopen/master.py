@@ -7,11 +7,16 @@ the master's heartbeat when due, then SYNC k; the TPDOs answering it are stamped
 exactly the frames the devices sent; on a real bus it waits until every TPDO is in or
 the SYNC window has passed.
 
-Supervision: an EMCY or a statusword fault bit is a drive fault; a TPDO missing from a
-cycle is a lost frame, a drive's heartbeat missing for its timeout is a lost heartbeat,
-a SYNC sent late is a late SYNC; each is counted, and past its limit is a fault of that
-kind. Bus-off and error-passive are faults. The master latches the first fault
-(:attr:`Cia402Master.fault`) until a fault reset re-enables the drives.
+Supervision: an EMCY or a statusword fault bit is a drive fault (``drive_fault``); a
+TPDO missing from a cycle is a lost frame (``tpdo_lost`` past its limit in a row), one
+that came after its cycle a late frame; a drive's heartbeat missing for its timeout is
+a lost heartbeat (``heartbeat_lost``), a SYNC sent later than the window 0x1007 a late
+SYNC (``sync_late`` past its limit in a row). Each is counted. The wall clock's cycle
+adds ``underrun`` (the service's setpoints ran out) and ``sync_late`` for a host that
+stood still too long (:mod:`.wall_cycle`); both quick-stop the drives. Bus-off and
+error-passive are faults. The master latches the first fault
+(:attr:`Cia402Master.fault`) until a fault reset re-enables the drives; every fault is
+counted by kind (:attr:`Cia402Master.faults`).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from service.drives.cia402.statemachine import (
     DISABLE_VOLTAGE,
     ENABLE_OPERATION,
     FAULT_RESET,
+    QUICK_STOP,
     SHUTDOWN,
     SW_FAULT,
     SWITCH_ON,
@@ -50,15 +56,20 @@ log = logging.getLogger("prrs.canopen")
 
 #: Wall time the simulated clock's master waits for a cycle's frames [s].
 LOCKSTEP_TIMEOUT = 10.0
-#: Wall clock: TPDOs are awaited until this long before the next SYNC [s].
-WALL_MARGIN = 1e-3
+
+
+#: The kinds of fault the master reports.
+FAULT_KINDS = (
+    "drive_fault", "tpdo_lost", "heartbeat_lost", "sync_late", "underrun", "bus_off",
+    "error_passive",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
 class DriveFault:
     """A fault of one drive (or of the bus: ``node`` None), as the feedback carries it."""
 
-    kind: str  # drive_fault, lost_frames, heartbeat_lost, late_sync, bus_off, error_passive
+    kind: str  # one of FAULT_KINDS
     slider: int | None
     node: int | None
     error_code: int  # 0x603F / EMCY, 0 where there is none
@@ -73,6 +84,8 @@ class DriveFault:
         where = f"slider {self.slider} (node {self.node})" if self.node is not None else "the bus"
         if self.kind == "drive_fault":
             return f"drive fault on {where}: error code 0x{self.error_code:04X}"
+        if self.kind == "underrun":
+            return "underrun: the service's setpoints ran out; the drives quick-stopped"
         return f"{self.kind.replace('_', ' ')} on {where}"
 
 
@@ -106,9 +119,17 @@ class Cia402Master:
         self.wanted = State.SWITCHED_ON
         self.fault: DriveFault | None = None
         self.late_at: set[int] = set()  # injected late SYNCs (simulation)
+        self.sync_sent_at = 0.0  # CLOCK_MONOTONIC [s] the latest SYNC went out
         self.lost_frames = 0
+        self._sent: tuple[int, float, bool] | None = None  # wall clock: (k, t_k, late)
         self.late_syncs = 0
         self.heartbeat_lost = 0
+        self.faults = {kind: 0 for kind in FAULT_KINDS}  # latched, by kind
+        self.quick_stopping = False  # the master's own stop (underrun, sync_late)
+        #: Read 0x603F by SDO when a statusword shows a fault without EMCY (False: the
+        #: wall clock's cycle, which must not wait for an SDO answer; the code is read
+        #: off the cycle, :meth:`error_code`).
+        self.read_error_code = link is not None
         n = len(config.drives)
         self._counts = list(initial_counts)  # latest position actual [counts]
         self._q_prev: Array | None = None
@@ -128,12 +149,33 @@ class Cia402Master:
         """Enable all six together (after a fault: a fault reset first)."""
         if any(s is State.FAULT for s in self._state):
             self._resetting = 1
+        self.quick_stopping = False
         self.wanted = State.OPERATION_ENABLED
         self._reenabling = True  # the latched fault clears once all six follow again
 
     def disable(self) -> None:
         """Disable operation (the service's brake): 0x605C decides how the drive stops."""
         self.wanted = State.SWITCHED_ON
+
+    def quick_stop(self, kind: str, t: float) -> DriveFault | None:
+        """The master's own stop: a fault of ``kind`` latched (unless one is already) and
+        the quick-stop command to every enabled drive (0x605A decides the ramp and that
+        it ends in switch on disabled); :meth:`enable` (the service's reset) recovers."""
+        self.quick_stopping = True
+        self.wanted = State.SWITCHED_ON
+        new = self._fault(kind, None, t)
+        if new is not None:
+            log.warning("cycle %d: %s", self.k, new.describe())
+        return new
+
+    def advance(self, cycles: int) -> None:
+        """Skip ``cycles`` SYNC numbers without sending them (the wall clock's cycle
+        drops the lag it gathered over host stalls while the drives stand still): the
+        supervision's clocks move with them, so that no heartbeat looks lost for it."""
+        dt = cycles * self.timing.period
+        self.k += cycles
+        self._heard = [None if h is None else h + dt for h in self._heard]
+        self._next_heartbeat += dt
 
     @property
     def enabled(self) -> bool:
@@ -145,6 +187,9 @@ class Cia402Master:
         if self._resetting > 0:  # the rising edge of bit 7 (the previous word had it 0)
             self._resetting -= 1
             return [FAULT_RESET if s is State.FAULT else DISABLE_VOLTAGE for s in self._state]
+        if self.quick_stopping:  # a drive still enabled gets quick stop; the rest stay off
+            return [QUICK_STOP if s is State.OPERATION_ENABLED else DISABLE_VOLTAGE
+                    for s in self._state]  # fmt: skip
         if self.wanted is State.OPERATION_ENABLED:
             ready = all(s in (State.SWITCHED_ON, State.OPERATION_ENABLED) for s in self._state)
             out = []
@@ -175,13 +220,38 @@ class Cia402Master:
     # ---- one cycle ------------------------------------------------------------------------
 
     def cycle(self, q: Array, tau: Array) -> CycleFeedback:
-        """Cycle k: the targets ``q`` [m] for SYNC k and the torque offsets ``tau`` [N]
-        held over the cycle after it; SYNC k; the drives' answer. Drives not following
-        their targets are sent their actual position, so that enabling moves nothing."""
-        k, cfg = self.k, self.cfg
+        """The simulated clock's cycle k: the targets ``q`` [m] for SYNC k and the torque
+        offsets ``tau`` [N] held over the cycle after it; SYNC k; the drives' answer.
+        Drives not following their targets are sent their actual position, so that
+        enabling moves nothing."""
+        k = self.k
         t = self.timing.sync_time(k)
-        cws = self._controlwords()
         self.bus.take()  # anything before this cycle's SYNC is not its answer
+        self._send_targets(q, tau, t)
+        late = self._send_sync(k, None)
+        fb = self._supervise(k, t, self._answer(k), late)
+        self.k += 1
+        return fb
+
+    def wall_cycle(self, q: Array, tau: Array, due: float) -> CycleFeedback | None:
+        """The wall clock's cycle k, at its instant ``due`` (CLOCK_MONOTONIC [s]): first
+        the drives' answer to SYNC k − 1 (what came in the period since: a TPDO has the
+        whole period to come, and the cycle never waits for one), then the targets for
+        SYNC k and SYNC k. Returns the feedback of SYNC k − 1 (None in the first cycle)."""
+        k = self.k
+        fb = None
+        if self._sent is not None:
+            k_sent, t_sent, late = self._sent
+            fb = self._supervise(k_sent, t_sent, self.bus.take(), late)
+        t = self.timing.sync_time(k)
+        self._send_targets(q, tau, t)
+        self._sent = (k, t, self._send_sync(k, due))
+        self.k += 1
+        return fb
+
+    def _send_targets(self, q: Array, tau: Array, t: float) -> None:
+        cfg = self.cfg
+        cws = self._controlwords()
         for i, e in enumerate(cfg.drives):
             follow = enabled(self._status[i]) and cws[i] == ENABLE_OPERATION
             target = e.scaling.counts(float(q[i])) if follow else self._counts[i]
@@ -196,35 +266,26 @@ class Cia402Master:
         if t >= self._next_heartbeat - 1e-9:
             self.bus.send(0x700 + cfg.master_node_id, bytes([0x05]))
             self._next_heartbeat = t + cfg.heartbeat_period
-        late = self._send_sync(k)
-        inbox = self._answer(k)
-        fb = self._supervise(k, t, inbox, late)
-        self.k += 1
-        return fb
 
-    def _send_sync(self, k: int) -> bool:
-        """SYNC k; whether it went out late (on the wall clock, where t_k is the host's
-        CLOCK_MONOTONIC: past the SYNC window)."""
+    def _send_sync(self, k: int, due: float | None) -> bool:
+        """SYNC k; whether it went out late (on the wall clock: past the SYNC window after
+        its instant ``due``)."""
         late = k in self.late_at
-        if self.link is None and time.monotonic() - self.timing.sync_time(k) > self.cfg.sync_window:
+        if due is not None and time.monotonic() - due > self.cfg.sync_window:
             late = True
         self.bus.send(0x080, b"")
+        self.sync_sent_at = time.monotonic()
         return late
 
     def _answer(self, k: int) -> Inbox:
-        if self.link is not None:
-            sent = self.link.wait(k, LOCKSTEP_TIMEOUT)
-            if not self.bus.wait_count(sent, LOCKSTEP_TIMEOUT):
-                raise BusRunError(
-                    f"cycle {k}: the devices sent {sent} frames in all, the master received "
-                    f"{self.bus.count}: a frame was lost on a lossless bus",
-                    cycle=k,
-                )
-        else:
-            want = {(e.node_id, n) for e in self.cfg.drives for n in range(len(self.cfg.tpdos))}
-            # a TPDO answering SYNC k counts if it comes before SYNC k + 1 is due
-            due = self.timing.sync_time(k + 1) - time.monotonic() - WALL_MARGIN
-            self.bus.wait_for(lambda box: want <= set(box.tpdo), max(due, 0.0))
+        assert self.link is not None, "the wall clock's cycle takes its answer a cycle later"
+        sent = self.link.wait(k, LOCKSTEP_TIMEOUT)
+        if not self.bus.wait_count(sent, LOCKSTEP_TIMEOUT):
+            raise BusRunError(
+                f"cycle {k}: the devices sent {sent} frames in all, the master received "
+                f"{self.bus.count}: a frame was lost on a lossless bus",
+                cycle=k,
+            )
         return self.bus.take()
 
     def _supervise(self, k: int, t: float, inbox: Inbox, late: bool) -> CycleFeedback:
@@ -237,7 +298,7 @@ class Cia402Master:
                 self.lost_frames += 1
                 self._missing[i] += 1
                 if self._missing[i] >= cfg.lost_frames_limit:
-                    new = new or self._fault("lost_frames", i, t)
+                    new = new or self._fault("tpdo_lost", i, t)
             else:
                 self._missing[i] = 0
                 values = _unpack(cfg.tpdos[0], data)
@@ -263,12 +324,13 @@ class Cia402Master:
                 new = new or self._fault("drive_fault", slider_of[node], t, code, register, True)
         for i, e in enumerate(cfg.drives):
             if self._status[i] & SW_FAULT and self.fault is None and new is None:
-                new = self._fault("drive_fault", i, t, self._error_code(e.node_id), 0, False)
+                code = self.error_code(e.node_id) if self.read_error_code else 0
+                new = self._fault("drive_fault", i, t, code, 0, False)
         if late:
             self.late_syncs += 1
             self._late_run += 1
             if self._late_run >= cfg.late_syncs_limit:
-                new = new or self._fault("late_sync", None, t)
+                new = new or self._fault("sync_late", None, t)
         else:
             self._late_run = 0
         state = self.bus.state()
@@ -311,9 +373,11 @@ class Cia402Master:
             return None
         node = None if slider is None else self.cfg.drives[slider].node_id
         self.fault = DriveFault(kind, slider, node, code, register, emcy, t)
+        self.faults[kind] += 1
         return self.fault
 
-    def _error_code(self, node_id: int) -> int:
+    def error_code(self, node_id: int) -> int:
+        """0x603F of a drive, by SDO (0 if it does not answer)."""
         try:
             raw = self.bus.nodes[node_id].sdo.upload(ob.ERROR_CODE, 0)
             return int(struct.unpack_from("<H", raw)[0])
@@ -323,6 +387,7 @@ class Cia402Master:
     def counters(self) -> dict[str, int]:
         return {
             "lost_frames": self.lost_frames,
+            "late_frames": self.bus.late_tpdos,
             "late_syncs": self.late_syncs,
             "heartbeat_lost": self.heartbeat_lost,
         }

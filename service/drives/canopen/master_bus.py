@@ -9,6 +9,7 @@ knows when it has all the devices sent (:mod:`.lockstep_link`).
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ import can
 import canopen
 
 from service.drives.canopen.config import DrivesConfig
+from service.drives.canopen.deadline import CYCLE_PRIORITY
 
 log = logging.getLogger("prrs.canopen")
 
@@ -60,6 +62,9 @@ class MasterBus:
         self._cond = threading.Condition()
         self._inbox = Inbox()
         self.count = 0  # frames received from the drives in all
+        # TPDOs that came after their cycle: a second one of a PDO within one cycle (the
+        # one before it was late; without a SYNC counter the frames do not say which)
+        self.late_tpdos = 0
         self.tpdo_cob: dict[int, tuple[int, int]] = {}
         kwargs: dict[str, object] = {"interface": config.interface, "channel": config.channel}
         if config.interface == "virtual":
@@ -79,6 +84,19 @@ class MasterBus:
     def close(self) -> None:
         self.network.disconnect()
 
+    def realtime_receiver(self) -> None:
+        """The wall clock: python-can's receiving thread (the notifier that hands every
+        frame to canopen and to the inbox) at the cycle thread's SCHED_FIFO priority, as
+        far as the host allows; at a normal priority a TPDO waited behind every other
+        process for a core."""
+        for thread in threading.enumerate():
+            if thread.name.startswith("Notifier for bus") and thread.native_id is not None:
+                param = os.sched_param(CYCLE_PRIORITY)
+                try:
+                    os.sched_setscheduler(thread.native_id, os.SCHED_FIFO, param)
+                except (AttributeError, OSError):
+                    pass
+
     def received(self, msg: can.Message) -> None:
         with self._cond:
             if msg.is_error_frame:
@@ -91,7 +109,10 @@ class MasterBus:
 
     def _frame(self, can_id: int, data: bytes) -> None:
         if can_id in self.tpdo_cob:
-            self._inbox.tpdo[self.tpdo_cob[can_id]] = data
+            key = self.tpdo_cob[can_id]
+            if key in self._inbox.tpdo:
+                self.late_tpdos += 1
+            self._inbox.tpdo[key] = data
         elif 0x081 <= can_id <= 0x0FF and (can_id - 0x80) in self.nodes:
             self._inbox.emcy.append((can_id - 0x80, data))
         elif 0x701 <= can_id <= 0x77F and (can_id - 0x700) in self.nodes and len(data) == 1:

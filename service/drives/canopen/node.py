@@ -28,7 +28,8 @@ import math
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -42,15 +43,18 @@ from control.pose import Pose
 from control.robot import Robot
 from service.drives.canopen.bringup import BringUp, DriveReport
 from service.drives.canopen.config import DrivesConfig
+from service.drives.canopen.deadline import helper_thread
 from service.drives.canopen.device import SimulatedDrive
 from service.drives.canopen.lockstep_link import LockstepLink
 from service.drives.canopen.master import Cia402Master, CycleFeedback
 from service.drives.canopen.master_bus import MasterBus
 from service.drives.canopen.rack import INJECTIONS, DeviceRack, Injection
 from service.drives.canopen.setpoint_inbox import SetpointInbox
+from service.drives.canopen.wall_cycle import CycleTimes, WallCycle, in_stalls
 from service.drives.cia402.statemachine import state_of
 from service.drives.plant_drives import parse_setpoints
 from service.drives.sim_bodies import MAX_SIM_TIME, parse_budget, parse_reset
+from service.drives.stalls import StallWitness
 from service.protocol import (
     alive_who,
     answer,
@@ -60,11 +64,19 @@ from service.protocol import (
     encode_reply,
     keys,
 )
+from service.realtime import freeze_heap
 
 log = logging.getLogger("prrs.canopen")
 
 #: Wall-clock period of the liveness messages while time stands still [s].
 ALIVE_PERIOD = 0.5
+#: Injections the master does itself: a SYNC sent late (on the wall clock really late,
+#: past the window; CODE how many in a row), the wall clock's cycle thread standing
+#: still (CODE [ms]).
+MASTER_INJECTIONS = ("late_sync", "stall")
+#: Wall clock: a late SYNC or a lost TPDO is told to be a host stall's once the witness
+#: has reported the stalls up to then [s].
+CLASSIFY_AFTER = 0.1
 
 
 @dataclass(frozen=True)
@@ -118,10 +130,12 @@ class CanopenDrives:
                 for e in drives.drives
             ]
             wall = time.monotonic if self.cfg.clock == "wall" else None
+            logged = wall is None or self.cfg.candump is not None
             self.rack = DeviceRack(robot, devices, drives.channel, plant_config=plant_config,
-                                   start=self.cfg.start, link=self.link, clock=wall)  # fmt: skip
+                                   start=self.cfg.start, link=self.link, clock=wall,
+                                   log_frames=logged)  # fmt: skip
             for inj in self.cfg.injections:
-                if inj.kind != "late_sync":  # the master's, below
+                if inj.kind not in MASTER_INJECTIONS:  # the master's, below
                     self.rack.inject(inj)
             self.rack.start()
         self.drives_cfg = drives
@@ -136,9 +150,6 @@ class CanopenDrives:
             self.bus, drives, [r.position for r in self.reports], link=self.link
         )
         self.master.enable()
-        for inj in self.cfg.injections:
-            if inj.kind == "late_sync":  # the SYNC at or after ``at`` counts as late
-                self.master.late_at.add(math.ceil(inj.at / self.timing.period - 1e-9))
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._inbox = SetpointInbox(self.timing)
@@ -162,20 +173,46 @@ class CanopenDrives:
         if self.cfg.clock == "sim":
             self._entities.append(session.declare_queryable(self.keys["sim_run"], self._on_run))
             self._entities.append(session.declare_queryable(self.keys["sim_reset"], self._on_reset))
-        run = self._run if self.cfg.clock == "sim" else self._run_wall
+        self.wall: WallCycle | None = None
+        if self.cfg.clock == "wall":
+            self.bus.realtime_receiver()
+            self._witness = StallWitness()
+            self._fbq: deque[tuple[CycleFeedback, CycleTimes, Any]] = deque()
+            self._events: list[tuple[str, float, float, float, int]] = []  # to classify
+            self.in_host_stalls = {"late_syncs": 0, "lost_frames": 0}
+            pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
+            self.wall = WallCycle(
+                self.master, self._inbox, self._cond,
+                np.array([e.scaling.metres(r.position) for e, r in pairs]),
+                watchdog=self.cfg.watchdog, max_lag=drives.max_lag,
+                switches=self._wall_switches, heard_service=lambda: self._heard_service,
+                emit=self._emit,
+            )  # fmt: skip
+        for inj in self.cfg.injections:
+            if inj.kind in MASTER_INJECTIONS:
+                self._inject_master(inj.kind, inj.at, inj.code)
+        if self.wall is not None:
+            freeze_heap()  # a full collection over the start-up's objects stalls the cycle
+        run = self._run if self.cfg.clock == "sim" else self._publish_wall
         self._thread = threading.Thread(target=run, name="prrs-canopen", daemon=True)
 
     # ---- lifecycle ---------------------------------------------------------------------
 
     def start(self) -> None:
+        if self.wall is not None:
+            self.wall.start()
         self._thread.start()
 
     def close(self) -> None:
         """Stop the cycle; disable the drives and set them pre-operational."""
+        if self.wall is not None:
+            self.wall.stop()
         self._stop.set()
         with self._cond:
             self._cond.notify_all()
         self._thread.join(timeout=5.0)
+        if self.wall is not None:
+            self._witness.close()
         for e in self._entities:
             e.undeclare()
         try:
@@ -198,6 +235,8 @@ class CanopenDrives:
     # ---- inputs ----------------------------------------------------------------------------
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
+        if self.wall is not None:
+            helper_thread()
         try:
             batch, brake = parse_setpoints(sample.payload.to_bytes())
         except (KeyError, TypeError, ValueError) as exc:
@@ -210,6 +249,8 @@ class CanopenDrives:
             self._cond.notify_all()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
+        if self.wall is not None:
+            helper_thread()
         if alive_who(sample.payload.to_bytes()) == "service":
             with self._cond:
                 self._heard_service = time.monotonic()
@@ -284,15 +325,22 @@ class CanopenDrives:
 
     def _inject(self, raw: bytes) -> dict[str, Any]:
         """A fault injected into the simulated drives (tests): ``{"at": T, "kind": KIND,
-        "node": N, "code": C}``, KIND one of die, fault, lose_tpdos, late_sync."""
+        "node": N, "code": C}``, KIND one of die, fault, lose_tpdos, lose_heartbeat,
+        late_sync, stall."""
         body = decode_body(raw)
         if not isinstance(body, dict) or set(body) - {"at", "kind", "node", "code"}:
             raise InvalidRequestError('expected {"at", "kind", "node", "code"}', field="body")
         at = number_in_range(body.get("at", 0.0), 0.0, MAX_SIM_TIME, "at", unit="s")
         kind = body.get("kind")
-        if kind == "late_sync":
-            with self._cond:
-                self.master.late_at.add(math.ceil(at / self.timing.period - 1e-9))
+        if kind in MASTER_INJECTIONS:
+            code = body.get("code", 1 if kind == "late_sync" else 50)
+            if isinstance(code, bool) or not isinstance(code, int) or not 1 <= code <= 1000:
+                raise InvalidRequestError("code: expected an integer in [1, 1000]", field="code")
+            if kind == "stall" and self.wall is None:
+                raise InvalidRequestError(
+                    "stall: the cycle thread stands still on the wall clock only", field="kind"
+                )
+            self._inject_master(kind, at, code)
         elif kind in INJECTIONS and self.rack is not None:
             code = body.get("code", 0x1000 if kind == "fault" else 1)
             try:  # a node or code that is no integer, or no such drive
@@ -301,9 +349,20 @@ class CanopenDrives:
                 raise InvalidRequestError(f"body: {exc}") from None
         else:
             raise InvalidRequestError(
-                f"kind: expected one of {[*INJECTIONS, 'late_sync']}", field="kind"
+                f"kind: expected one of {[*INJECTIONS, *MASTER_INJECTIONS]}", field="kind"
             )
         return {"ok": True}
+
+    def _inject_master(self, kind: str, at: float, code: int) -> None:
+        """``late_sync``: the ``code`` SYNCs from the one at or after ``at`` [s, the
+        feedback's time] go out late; ``stall``: the cycle thread stands still ``code``
+        ms at that SYNC."""
+        k = math.ceil(at / self.timing.period - 1e-9)
+        with self._cond:
+            if kind == "late_sync":
+                self.master.late_at.update(range(k, k + max(code, 1)))
+            elif self.wall is not None:
+                self.wall.stalls_at[k] = code * 1e-3
 
     def _report(self) -> dict[str, Any]:
         last = self._last_msg
@@ -416,53 +475,90 @@ class CanopenDrives:
             self._publish(fbs, poses, "sim", world_reset=world_reset)
             self._cond.notify_all()  # for a runner waiting for its budget
 
-    def _run_wall(self) -> None:
-        """The wall clock: SYNC k at CLOCK_MONOTONIC t_k = k · period, the setpoints at
-        those instants from the service's buffer; the targets hold while it has none,
-        and the drives are disabled once it has had none for ``watchdog``."""
-        period, master = self.timing.period, self.master
-        master.k = math.ceil(time.monotonic() / period) + 1
-        pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
-        q = np.array([e.scaling.metres(r.position) for e, r in pairs])
-        tau = np.zeros(6)
+    # ---- the wall clock: the cycle thread's feedback, published off it -------------------
+
+    def _wall_switches(self, k: int, here: np.ndarray) -> None:
+        """The service's brake or its release at SYNC k (the cycle thread, under the
+        lock)."""
+        change = self._inbox.switch(k, here)
+        if change is True:
+            self.master.disable()
+            log.info("drives disabled at t = %.3f, as the service commands", self._next_t())
+        elif change is False:
+            self.master.enable()  # after a fault: the fault reset first
+            log.info("drives re-enabled at t = %.3f", self._next_t())
+
+    def _emit(self, fb: CycleFeedback, times: CycleTimes) -> None:
+        """From the cycle thread: one cycle's feedback for the publishing thread."""
+        pose = self.rack.sync_pose if self.rack is not None else None
+        with self._cond:
+            self._fbq.append((fb, times, pose))
+            self._cond.notify_all()
+
+    def _publish_wall(self) -> None:
+        """The publishing thread: the cycles' feedback in frames of ``frame_cycles``
+        (sooner when a fault is new), a fault's error code read by SDO when the drive
+        sent no EMCY, late SYNCs and lost TPDOs told by cause."""
+        helper_thread()
         frame: list[CycleFeedback] = []
-        poses: list[tuple[np.ndarray, np.ndarray]] = []
-        starved_since: float | None = None
-        try:
-            while not self._stop.is_set():
-                t = self.timing.sync_time(master.k)
-                # Slept, not spun: a spinning thread holds the GIL from the devices' thread
-                delay = t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -period:  # the host stood still: SYNC at the next instant
-                    master.k = math.ceil(time.monotonic() / period)
-                    t = self.timing.sync_time(master.k)
-                with self._cond:
-                    self._apply_switches()
-                    setpoints = self._inbox.setpoints(master.k)
-                    self._inbox.done_with(master.k)
-                if setpoints is not None:
-                    (q, tau), starved_since = setpoints, None
-                elif self._heard_service is not None:
-                    starved_since = t if starved_since is None else starved_since
-                    if t - starved_since > self.cfg.watchdog and not self._inbox.braked:
-                        log.warning("no setpoints for %.3f s: the drives are disabled",
-                                    t - starved_since)  # fmt: skip
-                        with self._cond:
-                            self._inbox.braked = True  # until a hold where they stand
-                            master.disable()
-                fb = master.cycle(q, tau)
+        poses: list[Any] = []
+        while not self._stop.is_set():
+            with self._cond:
+                if not self._fbq:
+                    self._cond.wait(0.1)
+                items = list(self._fbq)
+                self._fbq.clear()
+            for fb, times, pose in items:
+                if fb.fault is not None and fb.fault.kind == "drive_fault" and not fb.fault.emcy:
+                    node = fb.fault.node
+                    if node is not None and not fb.fault.error_code:
+                        fb.fault = replace(fb.fault, error_code=self.master.error_code(node))
+                        self.master.fault = fb.fault
+                before = times.due - self.timing.period  # a stall then delays it too
+                if times.new_late_syncs:
+                    self._events.append(("late_syncs", before, times.sent, times.ended,
+                                         times.new_late_syncs))  # fmt: skip
+                if times.new_lost_frames:
+                    self._events.append(("lost_frames", before, times.ended, times.ended,
+                                         times.new_lost_frames))  # fmt: skip
                 frame.append(fb)
-                if self.rack is not None:
-                    poses.append(self.rack.sync_pose)
+                if pose is not None:
+                    poses.append(pose)
                 if len(frame) >= self.cfg.frame_cycles or fb.fault is not None:
+                    self._classify()
                     with self._cond:
                         self._last = fb
-                        self._publish(frame, poses, "wall")
+                    self._publish(frame, poses, "wall")
                     frame, poses = [], []
-        except PrrsError as exc:
-            log.error("the drive cycle stopped: %s", exc)
+
+    def _classify(self) -> None:
+        """Count the late SYNCs and lost TPDOs that a host stall explains, once the
+        witness has had time to report the stalls up to them."""
+        now = time.monotonic()
+        ready = [e for e in self._events if e[3] < now - CLASSIFY_AFTER]
+        if not ready:
+            return
+        self._events = [e for e in self._events if e[3] >= now - CLASSIFY_AFTER]
+        spans = np.array([(e[1], e[2]) for e in ready])
+        stalled = in_stalls(spans, self._witness.stalls())
+        for e, s in zip(ready, stalled, strict=True):
+            if s:
+                self.in_host_stalls[e[0]] += e[4]
+
+    def wall_counters(self) -> dict[str, Any]:
+        """The wall clock's counts beyond the master's: host stalls as the cycle thread
+        and as the witness saw them, the lag, faults by kind, and how many of the late
+        SYNCs and lost TPDOs a host stall explains."""
+        if self.wall is None:
+            return {}
+        return {
+            **self.wall.counters.to_dict(),
+            "witness_stalls": self._witness.count,
+            "witness_stall_longest": self._witness.longest,
+            "late_syncs_in_host_stalls": self.in_host_stalls["late_syncs"],
+            "lost_frames_in_host_stalls": self.in_host_stalls["lost_frames"],
+            "faults": dict(self.master.faults),
+        }
 
     def _publish(
         self,
@@ -478,7 +574,8 @@ class CanopenDrives:
         t = np.array([f.t for f in fbs])
         q = np.array([f.q for f in fbs])
         qd = np.array([f.qd for f in fbs])
-        self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
+        with self._cond:  # the wall clock publishes off the lock: the digest reads it
+            self._hash.update(np.column_stack([t, q, qd]).astype(np.float64).tobytes())
         last = fbs[-1]
         braked = not last.enabled
         reason = None
@@ -496,6 +593,7 @@ class CanopenDrives:
             "brake_reason": reason,
             "clock": clock,
             **last.counters,
+            **self.wall_counters(),
         }
         frame: dict[str, Any] = {"t": t.tolist(), "q": q.tolist(), "qd": qd.tolist()}
         if poses:
@@ -507,7 +605,8 @@ class CanopenDrives:
         fault = next((f.fault for f in fbs if f.fault is not None), None)
         if fault is not None:
             msg["drive_fault"] = fault.to_dict()
-        self._last_msg = msg  # its repeats do not say world_reset
+        with self._cond:
+            self._last_msg = msg  # its repeats do not say world_reset
         marks = {"world_reset": True} if world_reset else {}
         self._pub.put(encode_measured({**msg, **marks, "frame": frame}, q, qd))
 

@@ -9,7 +9,8 @@ one brake for all six sliders: while any drive is not operation enabled the plan
 stands on its brakes, and it re-enables where it stands once all six are again.
 
 Faults are injected at a simulated time (:meth:`DeviceRack.inject`): a node that dies
-(silent from then on), a drive fault with its code, lost TPDOs. Every frame is logged
+(silent from then on), a drive fault with its code, lost TPDOs, a heartbeat that stops
+(the node still answers SYNC: its heartbeat producer failed). Every frame is logged
 candump-style (:meth:`DeviceRack.log_lines`).
 """
 
@@ -26,15 +27,17 @@ import numpy as np
 from control.plant import DriveSamples, MujocoPlant, PlantConfig
 from control.pose import Pose
 from control.robot import Robot
+from service.drives.canopen.deadline import CYCLE_PRIORITY
 from service.drives.canopen.device import Frame, SimulatedDrive
 from service.drives.canopen.lockstep_link import LockstepLink
 from service.drives.canopen.sdo_server import answer
 from service.drives.cia402 import objects as ob
+from service.realtime import realtime_thread
 
 log = logging.getLogger("prrs.canopen.sim")
 
 #: Kinds of injected faults.
-INJECTIONS = ("die", "fault", "lose_tpdos")
+INJECTIONS = ("die", "fault", "lose_tpdos", "lose_heartbeat")
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,7 @@ class Injection:
     kind: str  # one of INJECTIONS
     node_id: int
     code: int = 0  # "fault": the error code (0: 0x1000, generic); "lose_tpdos": how many (0: 1)
+    # "lose_heartbeat": the heartbeats left out (0: all from then on)
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,7 @@ class DeviceRack:
         start: Pose | None = None,
         link: LockstepLink | None = None,
         clock: Callable[[], float] | None = None,
+        log_frames: bool = True,
     ) -> None:
         self.drives = {d.node_id: d for d in drives}
         self.order = [d.node_id for d in drives]  # slider i is drives[i]
@@ -82,6 +87,10 @@ class DeviceRack:
         self.plant.brake("the drives are not enabled")
         self._sense()
         self.sync_pose = self.plant.pose()  # the true pose at the latest SYNC
+        # Every frame, for tests and --candump; off for long wall-clock runs, where the
+        # list grew by 1750 objects a second and the garbage collector's passes over it
+        # held the cycle thread up.
+        self.log_frames = log_frames
         self.frames: list[LoggedFrame] = []
         self.sent = 0
         self.syncs = 0
@@ -126,6 +135,7 @@ class DeviceRack:
             self.plant.brake("the drives are not enabled")
             for d in self.drives.values():
                 d.dead, d.lose_tpdos, d.persistent_fault = False, 0, None
+                d.lose_heartbeats = 0
                 d.reset()
             self._sense()
             self.sync_pose = self.plant.pose()
@@ -138,6 +148,11 @@ class DeviceRack:
     # ---- the bus -------------------------------------------------------------------------
 
     def _run(self) -> None:
+        if self._clock is not None:
+            # The wall clock: these stand for the drives' own hardware, which a busy host
+            # does not hold up; at a normal priority they answered SYNC behind every
+            # other process and the master counted their TPDOs lost.
+            realtime_thread(CYCLE_PRIORITY)
         while not self._stop.is_set():
             msg = self._bus.recv(timeout=0.1)
             if msg is None or msg.is_error_frame or msg.is_remote_frame:
@@ -150,7 +165,8 @@ class DeviceRack:
 
     def _send(self, frames: list[Frame]) -> None:
         for can_id, data in frames:
-            self.frames.append(LoggedFrame(self.plant.now, can_id, data))
+            if self.log_frames:
+                self.frames.append(LoggedFrame(self.plant.now, can_id, data))
             self._bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
             self.sent += 1
 
@@ -158,7 +174,8 @@ class DeviceRack:
         return self.plant.now if self._clock is None else self._clock()
 
     def _frame(self, can_id: int, data: bytes) -> None:
-        self.frames.append(LoggedFrame(self.plant.now, can_id, data))
+        if self.log_frames:
+            self.frames.append(LoggedFrame(self.plant.now, can_id, data))
         t = self.now()
         if can_id == 0x000 and len(data) == 2:
             for nid in self.order:
@@ -193,6 +210,8 @@ class DeviceRack:
                 d.dead = True
             elif inj.kind == "fault":
                 d.inject_fault(inj.code or ob.ERR_GENERIC)
+            elif inj.kind == "lose_heartbeat":
+                d.lose_heartbeats = inj.code or -1
             else:
                 d.lose_tpdos += inj.code or 1
 

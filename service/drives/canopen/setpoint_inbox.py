@@ -20,6 +20,8 @@ from service.drives.cia402.cycle import CycleTiming, SetpointBuffer
 from service.drives.plant_drives import REENABLE_TOLERANCE
 
 Array = np.ndarray
+#: Setpoints this close [m] are one position (the service's hold repeats it exactly).
+STILL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,18 @@ class SetpointInbox:
         if row is None or tau is None:
             return None
         return row[0], tau[1]
+
+    def still(self, k: int, cycles: int) -> bool:
+        """Whether the targets of SYNC k to k + ``cycles`` are all the same position
+        (the service holds the robot still there): skipping those SYNCs moves nothing."""
+        first = self.buffer.get(self.timing.target_index(k))
+        if first is None:
+            return False
+        for j in range(self.timing.target_index(k), self.timing.target_index(k + cycles) + 1):
+            row = self.buffer.get(j)
+            if row is None or float(np.abs(row[0] - first[0]).max()) > STILL:
+                return False
+        return True
 
     def done_with(self, k: int) -> None:
         """Forget the setpoints no cycle from k on needs."""

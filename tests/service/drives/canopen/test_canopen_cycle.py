@@ -52,7 +52,10 @@ def test_a_move_through_the_bus_tracks_and_is_stamped_on_the_sync_grid(make_benc
     # without feedforward the drives' PD loops sag under the platform's weight: loosely
     err = max(np.abs(f.q - move(b, f.t)).max() for f in fbs)
     assert err < 1e-3
-    assert fbs[-1].counters == {"lost_frames": 0, "late_syncs": 0, "heartbeat_lost": 0}
+    assert fbs[-1].counters == {
+        "lost_frames": 0, "late_frames": 0, "late_syncs": 0, "heartbeat_lost": 0
+    }  # fmt: skip
+    assert m.faults == dict.fromkeys(m.faults, 0)
     # one SYNC per cycle, each after the six RPDOs of its cycle
     ids = [f.can_id for f in b.rack.frames if f.can_id != 0x77F]  # not the master's heartbeat
     syncs = [i for i, c in enumerate(ids) if c == 0x080]
@@ -106,7 +109,8 @@ def test_lost_tpdos_are_counted_and_three_in_a_row_are_a_fault(make_bench: Any) 
     faults = [f.fault for f in fbs if f.fault is not None]
     assert len(faults) == 1
     f = faults[0]
-    assert (f.kind, f.slider, f.node, f.t) == ("lost_frames", 3, 4, 0.308)
+    assert (f.kind, f.slider, f.node, f.t) == ("tpdo_lost", 3, 4, 0.308)
+    assert m.faults["tpdo_lost"] == 1
     assert fbs[-1].counters["lost_frames"] == 5
 
 
@@ -151,7 +155,7 @@ def test_a_node_dying_mid_move_is_a_fault_and_its_heartbeat_is_counted_lost(
     fbs = run(b, m, 150)
     faults = [f.fault for f in fbs if f.fault is not None]
     assert len(faults) == 1 and (faults[0].kind, faults[0].node, faults[0].slider) == (
-        "lost_frames",
+        "tpdo_lost",
         6,
         5,
     )
@@ -183,7 +187,7 @@ def test_late_syncs_are_counted_and_three_in_a_row_are_a_fault(make_bench: Any) 
     assert fbs[15].counters["late_syncs"] == 2 and fbs[15].fault is None
     faults = [f.fault for f in fbs if f.fault is not None]
     assert len(faults) == 1 and (faults[0].kind, faults[0].node, faults[0].t) == (
-        "late_sync",
+        "sync_late",
         None,
         0.088,
     )
