@@ -1,8 +1,9 @@
 """Soak benchmark on the wall clock: the real processes (``prrs serve --rerun-save``, ``prrs
-sim``) move back and forth for ``--minutes`` while ``--clients`` clients query status and
-check. Run: ``python -m benchmarks.bench_soak --minutes M [--clients 50]``, plain and on a
-slow, noisy host (a fraction of a core with random 20-120 ms freezes of the whole process
-group, as shared 2-vCPU VMs do).
+sim`` or with ``--drives canopen`` ``prrs canopen --simulate``, the CiA 402 master and its
+simulated drives) move back and forth for ``--minutes`` while ``--clients`` clients query
+status and check. Run: ``python -m benchmarks.bench_soak --minutes M [--clients 50]
+[--drives canopen]``, plain and on a slow, noisy host (a fraction of a core with random
+20-120 ms freezes of the whole process group, as shared 2-vCPU VMs do).
 
 It reports, against the real-time budgets on a 2-vCPU machine:
 
@@ -16,7 +17,11 @@ It reports, against the real-time budgets on a 2-vCPU machine:
 - the request-to-effect latency of stops and retargets: from the client's query to the
   moment the drives play the first sample of the batch that superseded their buffer;
 - resident memory of each process at the start and at the end of the motion phase
-  (target: ≤ 20 MB growth over 10 minutes).
+  (target: ≤ 20 MB growth over 10 minutes);
+- with ``--drives canopen``: the faults by kind (each one reset, and whether the next
+  motion then finished), SYNC period jitter p50 / p99 / max, late SYNCs, lost and late
+  TPDOs and how many of them a host stall explains, the cycle thread's host stalls and
+  the longest lag they caused.
 """
 
 from __future__ import annotations
@@ -69,7 +74,7 @@ def _role(pid: int) -> str:
         return "writer"
     if " serve " in cmd:
         return "service"
-    if " sim " in cmd:
+    if " sim " in cmd or " canopen " in cmd:
         return "drives"
     if "resource_tracker" in cmd:
         return "resource tracker"
@@ -99,6 +104,7 @@ class Soak:
     failures: list[str] = field(default_factory=list)  # no reply, or an internal error
     refused: dict[str, int] = field(default_factory=dict)  # error replies by code
     busy: int = 0
+    resets: list[tuple[str, bool]] = field(default_factory=list)  # (fault, next finished)
     rss: list[tuple[float, dict[str, int]]] = field(default_factory=list)  # (s, role → B)
     effect: dict[str, list[float]] = field(default_factory=lambda: {"stop": [], "retarget": []})
 
@@ -113,6 +119,7 @@ class Watch:
         self.last: dict[str, Any] = {}
         self.events: list[dict[str, Any]] = []
         self.supersessions: list[tuple[float, float]] = []  # (first t, arrived) at the drives
+        self.braked_times = 0  # the feedback turned braked (any cause)
         self._subs = [
             self.session.declare_subscriber(stack.keys["feedback"], self._on_feedback),
             self.session.declare_subscriber(stack.keys["events"], self._on_event),
@@ -124,6 +131,8 @@ class Watch:
             sup = msg.get("superseded")
             if sup is not None and (not self.supersessions or self.supersessions[-1] != tuple(sup)):
                 self.supersessions.append(tuple(sup))
+            if msg.get("braked") and not self.last.get("braked", False):
+                self.braked_times += 1
             self.last = msg
 
     def _on_event(self, sample: zenoh.Sample) -> None:
@@ -218,6 +227,25 @@ def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) ->
                 pass
 
 
+def _reset_fault(stack: LocalStack, watch: Watch, res: Soak) -> None:
+    """After a motion that did not finish: the fault the service has latched (its kind
+    from the latest fault event), then its reset (the next motion says whether the reset
+    recovered)."""
+    try:
+        if not stack.client.status().get("fault"):
+            return
+        time.sleep(0.5)  # the stop and the brake first
+        with watch.lock:
+            last = next((e for e in reversed(watch.events) if e.get("event") == "fault"), {})
+        detail = last.get("detail", {})
+        kind = detail.get("drive_fault", {}).get("kind") or detail.get("code", "?")
+        stack.client.reset()
+        res.resets.append((kind, False))
+        time.sleep(0.2)
+    except Exception as exc:
+        res.failures.append(f"reset: {exc}")
+
+
 def _pct(xs: list[float], q: float) -> float:
     return float(np.percentile(xs, q)) * 1e3 if xs else float("nan")
 
@@ -229,10 +257,13 @@ def main() -> None:
     ap.add_argument("--idle", type=float, default=15.0, help="[s] of idle hold measured first")
     ap.add_argument("--effects", type=int, default=10, help="stops and retargets timed")
     ap.add_argument("--serve-arg", action="append", default=[], help="passed to prrs serve")
+    ap.add_argument("--drives", choices=("sim", "canopen"), default="sim",
+                    help="canopen: the CiA 402 master and its simulated drives")  # fmt: skip
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_soak_"))
     rrd = tmp / "soak.rrd"
-    stack = LocalStack(tmp, serve_args=("--rerun-save", str(rrd), *args.serve_arg), record=False)
+    stack = LocalStack(tmp, serve_args=("--rerun-save", str(rrd), *args.serve_arg), record=False,
+                       drives=args.drives)  # fmt: skip
     watch = Watch(stack)
     roots = [stack.procs["serve"].pid, stack.procs["sim"].pid]
     res = Soak()
@@ -258,9 +289,13 @@ def main() -> None:
                 end = stack.client.wait(r["motion_id"], timeout=60)
                 err = end.get("detail", {}).get("position_error")
                 res.motions.append((end["event"], err))
-            except Exception as exc:  # fault_active after a fault: report, go on
+                if res.resets and res.resets[-1][1] is False:
+                    res.resets[-1] = (res.resets[-1][0], end["event"] == "motion_finished")
+            except Exception as exc:  # fault_active after a fault: reset, go on
                 res.motions.append((getattr(exc, "code", type(exc).__name__), None))
                 time.sleep(0.5)
+            if res.motions[-1][0] != "motion_finished":
+                _reset_fault(stack, watch, res)
             k += 1
         d = snapshot(roots), time.monotonic()
         moving = {r: (d[0][r][0] - c[0].get(r, (0.0, 0))[0]) / (d[1] - c[1]) for r in d[0]}
@@ -280,7 +315,8 @@ def main() -> None:
     rrd.unlink(missing_ok=True)
 
     wall = 60.0 * args.minutes
-    print(f"\nsoak: {args.minutes:g} min of motion, {args.clients} clients, idle {args.idle:g} s")
+    print(f"\nsoak: {args.minutes:g} min of motion, {args.clients} clients, idle {args.idle:g} s, "
+          f"drives {args.drives}; load average at the end {_load()}")  # fmt: skip
     print(f"{'process':<18}{'idle %':>8}{'moving %':>10}{'budget %':>10}"
           f"{'RSS start MB':>14}{'RSS end MB':>12}{'growth MB':>11}")  # fmt: skip
     for role in sorted(d[0]):
@@ -326,8 +362,45 @@ def main() -> None:
     for name, xs in res.effect.items():
         print(f"{name} request-to-effect: {len(xs)}, p50 {_pct(xs, 50):.1f} ms, "
               f"p99 {_pct(xs, 99):.1f} ms, max {_pct(xs, 100):.1f} ms")  # fmt: skip
+    if args.drives == "canopen":
+        _canopen_table(fb, watch.braked_times, res)
     for f in res.failures[:5]:
         print(f"  failure: {f}")
+
+
+def _load() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "?"
+
+
+def _canopen_table(fb: dict[str, Any], braked: int, res: Soak) -> None:
+    """The CANopen master's counts (its latest feedback) as the README's table has them."""
+    faults = fb.get("faults", {})
+    print("CANopen master, whole run (start-up included):")
+    print(f"{'fault kind':<16}{'count':>7}   (each one reset; the next motion finished?)")
+    for kind in ("sync_late", "heartbeat_lost", "tpdo_lost", "drive_fault", "underrun"):
+        after = [ok for k, ok in res.resets if k == kind]
+        print(f"{kind:<16}{faults.get(kind, 0):>7}   resets {len(after)}, "
+              f"recovered {sum(after)}")  # fmt: skip
+    others = {k: v for k, v in faults.items() if v and k not in
+              ("sync_late", "heartbeat_lost", "tpdo_lost", "drive_fault", "underrun")}  # fmt: skip
+    if others:
+        print(f"other faults: {others}")
+    jit = {k: v * 1e3 if k != "n" else v for k, v in (fb.get("sync_jitter") or {}).items()}
+    print(f"SYNC period jitter: p50 {jit.get('p50', 0):.2f} ms, p99 {jit.get('p99', 0):.2f} ms, "
+          f"max {jit.get('max', 0):.1f} ms over {jit.get('n', 0)} SYNCs")  # fmt: skip
+    print(f"late SYNCs {fb.get('late_syncs', 0)} (host stalls explain "
+          f"{fb.get('late_syncs_in_host_stalls', 0)}); TPDOs lost {fb.get('lost_frames', 0)} "
+          f"(host stalls explain {fb.get('lost_frames_in_host_stalls', 0)}), of them late "
+          f"{fb.get('late_frames', 0)}; heartbeats lost {fb.get('heartbeat_lost', 0)}")  # fmt: skip
+    print(f"host stalls seen by the cycle thread {fb.get('host_stalls', 0)}, longest "
+          f"{fb.get('host_stall_longest', 0) * 1e3:.0f} ms (the witness: "
+          f"{fb.get('witness_stalls', 0)}, longest {fb.get('witness_stall_longest', 0) * 1e3:.0f} "
+          f"ms); lag longest {fb.get('lag_longest', 0) * 1e3:.0f} ms, dropped at rest "
+          f"{fb.get('lag_dropped', 0)} times; the feedback turned braked {braked} "
+          "times")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -40,7 +40,6 @@ def cmd_canopen(args: argparse.Namespace) -> int:
     from service.cli.processes import plant_config_from_args, wait_for_signal
     from service.drives.canopen.config import load_drives_config
     from service.network import config_from_args, open_session
-
     from service.realtime import set_nice
 
     # Ahead of ordinary work, as prrs sim: every thread that may hold the interpreter

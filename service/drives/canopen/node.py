@@ -28,6 +28,7 @@ import math
 import os
 import threading
 import time
+from array import array
 from collections import deque
 from dataclasses import dataclass, field, replace
 from functools import partial
@@ -158,6 +159,7 @@ class CanopenDrives:
         self._hash = hashlib.sha256()
         self._last: CycleFeedback | None = None
         self._last_msg: dict[str, Any] = {}
+        self._superseded: tuple[float, float] | None = None  # (first t, arrived)
         self.rejected = 0
         self.failure: dict[str, Any] | None = None  # why the cycle stopped, if it did
         self._reset_asked = self._reset_done = 0  # new worlds asked for, and made
@@ -180,6 +182,10 @@ class CanopenDrives:
             self._fbq: deque[tuple[CycleFeedback, CycleTimes, Any]] = deque()
             self._events: list[tuple[str, float, float, float, int]] = []  # to classify
             self.in_host_stalls = {"late_syncs": 0, "lost_frames": 0}
+            # |SYNC-to-SYNC time − period| of every pair of SYNCs sent [s], and its summary
+            self._jitter: array[float] = array("d")
+            self._last_sent: float | None = None
+            self.sync_jitter: dict[str, float] = {}
             pairs = zip(self.drives_cfg.drives, self.reports, strict=True)
             self.wall = WallCycle(
                 self.master, self._inbox, self._cond,
@@ -245,6 +251,10 @@ class CanopenDrives:
             return
         with self._cond:
             self._heard_service = time.monotonic()
+            covered = self._inbox.buffer.covered_index * self.timing.dt
+            if len(batch.t) and float(batch.t[0]) < covered - 0.5 * self.timing.dt:
+                # it replaces setpoints already buffered (a stop, a retarget): when it came
+                self._superseded = (float(batch.t[0]), self._heard_service)
             self._inbox.put(batch, brake)
             self._cond.notify_all()
 
@@ -521,15 +531,29 @@ class CanopenDrives:
                 if times.new_lost_frames:
                     self._events.append(("lost_frames", before, times.ended, times.ended,
                                          times.new_lost_frames))  # fmt: skip
+                if self._last_sent is not None:
+                    self._jitter.append(abs(times.sent - self._last_sent - self.timing.period))
+                self._last_sent = times.sent
                 frame.append(fb)
                 if pose is not None:
                     poses.append(pose)
                 if len(frame) >= self.cfg.frame_cycles or fb.fault is not None:
                     self._classify()
+                    self._summarize_jitter()
                     with self._cond:
                         self._last = fb
                     self._publish(frame, poses, "wall")
                     frame, poses = [], []
+
+    def _summarize_jitter(self) -> None:
+        """The SYNC period jitter's p50 / p99 / max so far (once a second: a percentile
+        over a long run's samples costs a few ms, off the cycle thread)."""
+        n = len(self._jitter)
+        if n and n - int(self.sync_jitter.get("n", 0)) >= round(1.0 / self.timing.period):
+            x = np.frombuffer(self._jitter, dtype=float)
+            p50, p99 = np.percentile(x, [50, 99])
+            self.sync_jitter = {"p50": float(p50), "p99": float(p99), "max": float(x.max()),
+                                "n": n}  # fmt: skip
 
     def _classify(self) -> None:
         """Count the late SYNCs and lost TPDOs that a host stall explains, once the
@@ -558,6 +582,7 @@ class CanopenDrives:
             "late_syncs_in_host_stalls": self.in_host_stalls["late_syncs"],
             "lost_frames_in_host_stalls": self.in_host_stalls["lost_frames"],
             "faults": dict(self.master.faults),
+            "sync_jitter": dict(self.sync_jitter),
         }
 
     def _publish(
@@ -592,6 +617,7 @@ class CanopenDrives:
             "braked": braked,
             "brake_reason": reason,
             "clock": clock,
+            "superseded": None if self._superseded is None else list(self._superseded),
             **last.counters,
             **self.wall_counters(),
         }
