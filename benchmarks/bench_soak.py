@@ -308,7 +308,10 @@ def main() -> None:
             fb = dict(watch.last)
         late = fb.get("late_samples", 0) - late0[0]
         by_host = fb.get("late_in_host_stalls", 0) - late0[1]
-        _effect_latency(stack, watch, res, args.effects)
+        try:
+            _effect_latency(stack, watch, res, args.effects)
+        except Exception as exc:  # the table still prints
+            res.failures.append(f"effect latency: {exc}")
     finally:
         watch.close()
         stack.close()

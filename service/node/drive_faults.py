@@ -4,7 +4,7 @@ EMCY, statusword fault bit or supervision), as the service's ``fault`` event car
 The drive node sends ``drive_fault`` once, in the frame where it found the fault:
 ``{"kind", "slider", "node", "error_code", "error_register", "emcy", "t"}``; ``kind``
 is ``drive_fault`` (EMCY or the fault bit, ``error_code`` being 0x603F) or one of the
-master's: ``lost_frames``, ``heartbeat_lost``, ``late_sync``, ``bus_off``,
+master's: ``tpdo_lost``, ``heartbeat_lost``, ``sync_late``, ``underrun``, ``bus_off``,
 ``error_passive``.
 """
 

@@ -122,6 +122,7 @@ class Cia402Master:
         self.sync_sent_at = 0.0  # CLOCK_MONOTONIC [s] the latest SYNC went out
         self.lost_frames = 0
         self._sent: tuple[int, float, bool] | None = None  # wall clock: (k, t_k, late)
+        self._unreported: DriveFault | None = None  # the master's own stop's fault
         self.late_syncs = 0
         self.heartbeat_lost = 0
         self.faults = {kind: 0 for kind in FAULT_KINDS}  # latched, by kind
@@ -166,6 +167,7 @@ class Cia402Master:
         new = self._fault(kind, None, t)
         if new is not None:
             log.warning("cycle %d: %s", self.k, new.describe())
+            self._unreported = new  # the next feedback says it
         return new
 
     def advance(self, cycles: int) -> None:
@@ -182,6 +184,12 @@ class Cia402Master:
         """All six following their targets, as their latest TPDOs say (a drive whose TPDO
         is missing does not count)."""
         return all(enabled(s) and not m for s, m in zip(self._status, self._missing, strict=True))
+
+    @property
+    def following(self) -> bool:
+        """Some drive follows its targets, as its latest TPDO said (a TPDO lost in this
+        cycle does not stop it following)."""
+        return any(enabled(s) for s in self._status)
 
     def _controlwords(self) -> list[int]:
         if self._resetting > 0:  # the rising edge of bit 7 (the previous word had it 0)
@@ -290,7 +298,7 @@ class Cia402Master:
 
     def _supervise(self, k: int, t: float, inbox: Inbox, late: bool) -> CycleFeedback:
         cfg = self.cfg
-        new: DriveFault | None = None
+        new, self._unreported = self._unreported, None
         extra: dict[int, dict[int, int]] = {}
         for i, e in enumerate(cfg.drives):
             data = inbox.tpdo.get((e.node_id, 0))

@@ -42,7 +42,8 @@ INJECTIONS = ("die", "fault", "lose_tpdos", "lose_heartbeat")
 
 @dataclass(frozen=True)
 class Injection:
-    at: float  # [s] simulated time: at the first SYNC at or after it
+    at: float  # [s] at the first SYNC at or after it: simulated time, or on the wall
+    # clock the host's CLOCK_MONOTONIC (the feedback's time, give or take the lag)
     kind: str  # one of INJECTIONS
     node_id: int
     code: int = 0  # "fault": the error code (0: 0x1000, generic); "lose_tpdos": how many (0: 1)
@@ -218,7 +219,7 @@ class DeviceRack:
     def _sync(self) -> None:
         plant = self.plant
         t = plant.now
-        self._due(t)
+        self._due(self.now())
         beat = self.now()
         m = plant.measure()
         self.sync_pose = plant.pose()

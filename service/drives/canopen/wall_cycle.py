@@ -100,6 +100,7 @@ class WallCycle:
         self.failure: str | None = None
         self._q = np.asarray(q0, dtype=float)
         self._tau = np.zeros(len(q0))
+        self._here = self._q.copy()  # where the drives stand, as their latest TPDOs say
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="prrs-canopen-cycle", daemon=True)
 
@@ -126,7 +127,7 @@ class WallCycle:
                 due = self._behind(due, now, period)
                 t = m.timing.sync_time(m.k)
                 with self.lock:
-                    self._switches(m.k, self._q)
+                    self._switches(m.k, self._here)
                     setpoints = self.inbox.setpoints(m.k)
                     self.inbox.done_with(m.k)
                     heard = self._heard()
@@ -145,6 +146,8 @@ class WallCycle:
                     m.quick_stop("sync_late", t)
                 before = m.counters()
                 fb = m.wall_cycle(self._q, self._tau, due)
+                if fb is not None:
+                    self._here = fb.q
                 if fb is not None and sent is not None:  # SYNC k − 1's answer
                     after = fb.counters
                     times = CycleTimes(*sent, time.monotonic(),
@@ -188,7 +191,8 @@ class WallCycle:
         if cycles <= 0:
             return
         with self.lock:
-            still = not m.enabled or self.inbox.still(m.k, cycles)
+            # not ``enabled``: a drive whose TPDO is late still follows its targets
+            still = not m.following or self.inbox.still(m.k, cycles)
         if still:
             m.advance(cycles)
             c.lag = max(c.lag - cycles * period, 0.0)
