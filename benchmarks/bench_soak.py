@@ -390,7 +390,11 @@ def _canopen_table(fb: dict[str, Any], braked: int, res: Soak) -> None:
     others = {k: v for k, v in faults.items() if v and k not in
               ("sync_late", "heartbeat_lost", "tpdo_lost", "drive_fault", "underrun")}  # fmt: skip
     if others:
-        print(f"other faults: {others}")
+        print(f"other faults of the master: {others}")
+    service_own = sorted({k for k, _ok in res.resets} - set(faults))
+    for kind in service_own:  # faults the service found itself (following error, ...)
+        after = [ok for k, ok in res.resets if k == kind]
+        print(f"the service's {kind}: resets {len(after)}, recovered {sum(after)}")
     jit = {k: v * 1e3 if k != "n" else v for k, v in (fb.get("sync_jitter") or {}).items()}
     print(f"SYNC period jitter: p50 {jit.get('p50', 0):.2f} ms, p99 {jit.get('p99', 0):.2f} ms, "
           f"max {jit.get('max', 0):.1f} ms over {jit.get('n', 0)} SYNCs")  # fmt: skip

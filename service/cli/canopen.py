@@ -14,21 +14,23 @@ from service.cli.arguments import add_clock, add_networked, add_plant_args, add_
 #: ``--inject KIND:NODE@T[:CODE]``, for tests and demonstrations of supervision.
 INJECT_HELP = (
     "simulated drives: inject a fault, KIND:NODE@T[:CODE] with KIND die, fault (CODE the "
-    "0x603F error code, e.g. 0x7121), lose_tpdos (CODE how many), late_sync (NODE 0: "
-    "the SYNC at or after T counts as late); repeatable"
+    "0x603F error code, e.g. 0x7121), lose_tpdos (CODE how many), lose_heartbeat (CODE "
+    "beats, 0 all), late_sync (NODE 0: CODE SYNCs from T late), stall (wall clock, NODE "
+    "0: the cycle stands still CODE ms); repeatable"
 )
 
 
 def parse_injection(text: str) -> Any:
     from service.drives.canopen.rack import INJECTIONS, Injection
 
+    master = ("late_sync", "stall")  # the master's own (service.drives.canopen.node)
     try:
         kind, rest = text.split(":", 1)
         node, rest = rest.split("@", 1)
         at, _, code = rest.partition(":")
-        if kind not in (*INJECTIONS, "late_sync"):
-            raise ValueError(f"kind {kind!r} is not one of {(*INJECTIONS, 'late_sync')}")
-        default = 0x1000 if kind == "fault" else 1
+        if kind not in (*INJECTIONS, *master):
+            raise ValueError(f"kind {kind!r} is not one of {(*INJECTIONS, *master)}")
+        default = {"fault": 0x1000, "stall": 50, "lose_heartbeat": 0}.get(kind, 1)
         return Injection(float(at), kind, int(node), int(code, 0) if code else default)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"{text!r}: expected KIND:NODE@T[:CODE] ({exc})") from None

@@ -91,6 +91,7 @@ class SimulatedDrive:
             for var in self._variables(obj):
                 self.values[(var.index, var.subindex)] = int(var.default or 0)
         self.values.update(self._overrides)
+        self._pdo_cache: dict[int, object] = {}  # what the PDO objects say, until written
         self.sense(*self._sensed)  # the encoder does not reset with the communication
         self.sm = DriveStateMachine()
         self.nmt = PRE_OPERATIONAL
@@ -159,6 +160,7 @@ class SimulatedDrive:
         v = int(var.decode_raw(data))
         self._check_write(index, sub, v)
         self.values[(var.index, var.subindex)] = v
+        self._pdo_cache.clear()  # cheap: writes come at bring-up (PDOs only change then)
         if index == ob.MODES:
             self.values[(ob.MODES_DISPLAY, 0)] = v
         elif index == ob.CONTROLWORD:
@@ -228,20 +230,31 @@ class SimulatedDrive:
 
     def rpdo_number(self, cob_id: int) -> int | None:
         """Which of this drive's RPDOs a frame is (valid, synchronous ones only)."""
-        for n in range(2):
-            cob = self.values[(ob.RPDO_COMM + n, 1)]
-            if not cob & 0x80000000 and cob & 0x7FF == cob_id:
-                return n
-        return None
+        cobs = self._pdo_cache.get(-1)
+        if cobs is None:  # looked up for every frame on the bus: kept until a write
+            cobs = {}
+            for n in range(2):
+                cob = self.values[(ob.RPDO_COMM + n, 1)]
+                if not cob & 0x80000000:
+                    cobs[cob & 0x7FF] = n
+            self._pdo_cache[-1] = cobs
+        assert isinstance(cobs, dict)
+        return cobs.get(cob_id)
 
     def receive_rpdo(self, n: int, data: bytes) -> None:
         if self.nmt == OPERATIONAL:
             self._rpdo_data[n] = data  # takes effect at the next SYNC (transmission type 1)
 
     def _mapping(self, map_index: int) -> list[tuple[int, int, int]]:
+        cached = self._pdo_cache.get(map_index)
+        if cached is not None:
+            assert isinstance(cached, list)
+            return cached
         count = self.values[(map_index, 0)]
         entries = [self.values[(map_index, s)] for s in range(1, count + 1)]
-        return [(m >> 16, (m >> 8) & 0xFF, m & 0xFF) for m in entries]
+        out = [(m >> 16, (m >> 8) & 0xFF, m & 0xFF) for m in entries]
+        self._pdo_cache[map_index] = out
+        return out
 
     def on_sync(self, t: float, q: float, qd: float) -> list[Frame]:
         """SYNC at time ``t`` with the slider at ``q`` [m], ``qd`` [m/s]: latch the RPDOs
