@@ -104,7 +104,7 @@ class Soak:
     failures: list[str] = field(default_factory=list)  # no reply, or an internal error
     refused: dict[str, int] = field(default_factory=dict)  # error replies by code
     busy: int = 0
-    resets: list[tuple[str, bool]] = field(default_factory=list)  # (fault, next finished)
+    resets: list[tuple[str, bool]] = field(default_factory=list)  # (fault, re-enabled)
     rss: list[tuple[float, dict[str, int]]] = field(default_factory=list)  # (s, role → B)
     effect: dict[str, list[float]] = field(default_factory=lambda: {"stop": [], "retarget": []})
 
@@ -229,8 +229,8 @@ def _effect_latency(stack: LocalStack, watch: Watch, res: Soak, repeats: int) ->
 
 def _reset_fault(stack: LocalStack, watch: Watch, res: Soak) -> None:
     """After a motion that did not finish: the fault the service has latched (its kind
-    from the latest fault event), then its reset (the next motion says whether the reset
-    recovered)."""
+    from the latest fault event), then its reset, and whether the drives came off their
+    brakes within 2 s of it."""
     try:
         if not stack.client.status().get("fault"):
             return
@@ -240,8 +240,12 @@ def _reset_fault(stack: LocalStack, watch: Watch, res: Soak) -> None:
         detail = last.get("detail", {})
         kind = detail.get("drive_fault", {}).get("kind") or detail.get("code", "?")
         stack.client.reset()
-        res.resets.append((kind, False))
-        time.sleep(0.2)
+        deadline, enabled = time.monotonic() + 2.0, False
+        while time.monotonic() < deadline and not enabled:  # the drives enabled again
+            time.sleep(0.02)
+            with watch.lock:
+                enabled = not watch.last.get("braked", True)
+        res.resets.append((kind, enabled))
     except Exception as exc:
         res.failures.append(f"reset: {exc}")
 
@@ -289,8 +293,6 @@ def main() -> None:
                 end = stack.client.wait(r["motion_id"], timeout=60)
                 err = end.get("detail", {}).get("position_error")
                 res.motions.append((end["event"], err))
-                if res.resets and res.resets[-1][1] is False:
-                    res.resets[-1] = (res.resets[-1][0], end["event"] == "motion_finished")
             except Exception as exc:  # fault_active after a fault: reset, go on
                 res.motions.append((getattr(exc, "code", type(exc).__name__), None))
                 time.sleep(0.5)
@@ -382,11 +384,11 @@ def _canopen_table(fb: dict[str, Any], braked: int, res: Soak) -> None:
     """The CANopen master's counts (its latest feedback) as the README's table has them."""
     faults = fb.get("faults", {})
     print("CANopen master, whole run (start-up included):")
-    print(f"{'fault kind':<16}{'count':>7}   (each one reset; the next motion finished?)")
+    print(f"{'fault kind':<16}{'count':>7}   (the service's resets of it; drives enabled again)")
     for kind in ("sync_late", "heartbeat_lost", "tpdo_lost", "drive_fault", "underrun"):
         after = [ok for k, ok in res.resets if k == kind]
         print(f"{kind:<16}{faults.get(kind, 0):>7}   resets {len(after)}, "
-              f"recovered {sum(after)}")  # fmt: skip
+              f"re-enabled {sum(after)}")  # fmt: skip
     others = {k: v for k, v in faults.items() if v and k not in
               ("sync_late", "heartbeat_lost", "tpdo_lost", "drive_fault", "underrun")}  # fmt: skip
     if others:
@@ -394,7 +396,7 @@ def _canopen_table(fb: dict[str, Any], braked: int, res: Soak) -> None:
     service_own = sorted({k for k, _ok in res.resets} - set(faults))
     for kind in service_own:  # faults the service found itself (following error, ...)
         after = [ok for k, ok in res.resets if k == kind]
-        print(f"the service's {kind}: resets {len(after)}, recovered {sum(after)}")
+        print(f"the service's {kind}: resets {len(after)}, re-enabled {sum(after)}")
     jit = {k: v * 1e3 if k != "n" else v for k, v in (fb.get("sync_jitter") or {}).items()}
     print(f"SYNC period jitter: p50 {jit.get('p50', 0):.2f} ms, p99 {jit.get('p99', 0):.2f} ms, "
           f"max {jit.get('max', 0):.1f} ms over {jit.get('n', 0)} SYNCs")  # fmt: skip

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import struct
 from importlib import resources
+from typing import Any
 
 import canopen
 from canopen.objectdictionary import ODArray, ODRecord, ODVariable
@@ -91,7 +92,9 @@ class SimulatedDrive:
             for var in self._variables(obj):
                 self.values[(var.index, var.subindex)] = int(var.default or 0)
         self.values.update(self._overrides)
-        self._pdo_cache: dict[int, object] = {}  # what the PDO objects say, until written
+        # What the PDO objects say, until a write: -1 the RPDOs' COB-IDs, a mapping's index
+        # its entries, minus that its dictionary entries.
+        self._pdo_cache: dict[int, Any] = {}
         self.sense(*self._sensed)  # the encoder does not reset with the communication
         self.sm = DriveStateMachine()
         self.nmt = PRE_OPERATIONAL
@@ -230,7 +233,7 @@ class SimulatedDrive:
 
     def rpdo_number(self, cob_id: int) -> int | None:
         """Which of this drive's RPDOs a frame is (valid, synchronous ones only)."""
-        cobs = self._pdo_cache.get(-1)
+        cobs: dict[int, int] | None = self._pdo_cache.get(-1)
         if cobs is None:  # looked up for every frame on the bus: kept until a write
             cobs = {}
             for n in range(2):
@@ -238,7 +241,6 @@ class SimulatedDrive:
                 if not cob & 0x80000000:
                     cobs[cob & 0x7FF] = n
             self._pdo_cache[-1] = cobs
-        assert isinstance(cobs, dict)
         return cobs.get(cob_id)
 
     def receive_rpdo(self, n: int, data: bytes) -> None:
@@ -246,9 +248,8 @@ class SimulatedDrive:
             self._rpdo_data[n] = data  # takes effect at the next SYNC (transmission type 1)
 
     def _mapping(self, map_index: int) -> list[tuple[int, int, int]]:
-        cached = self._pdo_cache.get(map_index)
+        cached: list[tuple[int, int, int]] | None = self._pdo_cache.get(map_index)
         if cached is not None:
-            assert isinstance(cached, list)
             return cached
         count = self.values[(map_index, 0)]
         entries = [self.values[(map_index, s)] for s in range(1, count + 1)]
@@ -264,7 +265,7 @@ class SimulatedDrive:
             return []
         self._sync_count += 1
         for n, data in sorted(self._rpdo_data.items()):
-            self._unpack(self._mapping(ob.RPDO_MAP + n), data)
+            self._unpack(ob.RPDO_MAP + n, data)
         self._rpdo_data.clear()
         self.sense(q, qd)
         self._follow(t, q)
@@ -277,7 +278,7 @@ class SimulatedDrive:
             if self.lose_tpdos > 0:
                 self.lose_tpdos -= 1
                 continue
-            frames.append((cob & 0x7FF, self._pack(self._mapping(ob.TPDO_MAP + n))))
+            frames.append((cob & 0x7FF, self._pack(ob.TPDO_MAP + n)))
         return frames
 
     def sense(self, q: float, qd: float) -> None:
@@ -287,10 +288,17 @@ class SimulatedDrive:
         self.values[(ob.POSITION_ACTUAL, 0)] = self.hardware.counts(q)
         self.values[(ob.VELOCITY_ACTUAL, 0)] = self.hardware.counts_per_second(qd)
 
-    def _unpack(self, mapping: list[tuple[int, int, int]], data: bytes) -> None:
+    def _mapped(self, map_index: int) -> list[tuple[int, int, int, ODVariable]]:
+        """The objects a PDO maps, with their dictionary entries (kept until a write)."""
+        cached: list[tuple[int, int, int, ODVariable]] | None = self._pdo_cache.get(-map_index)
+        if cached is None:
+            cached = [(i, s, b, self._var(i, s)) for i, s, b in self._mapping(map_index)]
+            self._pdo_cache[-map_index] = cached
+        return cached
+
+    def _unpack(self, map_index: int, data: bytes) -> None:
         offset = 0
-        for index, sub, bits in mapping:
-            var = self._var(index, sub)
+        for index, sub, bits, var in self._mapped(map_index):
             raw = data[offset : offset + bits // 8]
             offset += bits // 8
             if len(raw) * 8 == bits:
@@ -299,10 +307,13 @@ class SimulatedDrive:
                 if index == ob.CONTROLWORD:
                     self._controlword(v)
 
-    def _pack(self, mapping: list[tuple[int, int, int]]) -> bytes:
+    def _pack(self, map_index: int) -> bytes:
         out = b""
-        for index, sub, _bits in mapping:
-            out += self.read(index, sub)
+        for index, sub, _bits, var in self._mapped(map_index):
+            if (index, sub) == (ob.STATUSWORD, 0):
+                out += var.encode_raw(self.status())
+            else:
+                out += var.encode_raw(self.values[(var.index, var.subindex)])
         return out
 
     # ---- cyclic synchronous position ---------------------------------------------------

@@ -18,6 +18,11 @@ disables operation from the first SYNC at or after the batch that carries it; a 
 that holds still where the drives stand re-enables them (after a fault: a fault reset
 first), all six in one SYNC. Every feedback sample (t, q, q̇ as float64) is folded into
 ``feedback_sha256``, as ``prrs sim --clock sim`` does.
+
+On the wall clock the cycle is :mod:`.wall_cycle`'s thread; this node's publishing
+thread takes its feedback off it, reads a fault's error code by SDO where the drive sent
+no EMCY, tells late SYNCs and lost TPDOs made by host stalls (a witness process sees
+those, :mod:`service.drives.stalls`) from the rest, and publishes the counts.
 """
 
 from __future__ import annotations
@@ -160,6 +165,7 @@ class CanopenDrives:
         self._last: CycleFeedback | None = None
         self._last_msg: dict[str, Any] = {}
         self._superseded: tuple[float, float] | None = None  # (first t, arrived)
+        self.wall: WallCycle | None = None  # the wall clock's cycle (below)
         self.rejected = 0
         self.failure: dict[str, Any] | None = None  # why the cycle stopped, if it did
         self._reset_asked = self._reset_done = 0  # new worlds asked for, and made
@@ -175,7 +181,6 @@ class CanopenDrives:
         if self.cfg.clock == "sim":
             self._entities.append(session.declare_queryable(self.keys["sim_run"], self._on_run))
             self._entities.append(session.declare_queryable(self.keys["sim_reset"], self._on_reset))
-        self.wall: WallCycle | None = None
         if self.cfg.clock == "wall":
             self.bus.realtime_receiver()
             self._witness = StallWitness()

@@ -14,12 +14,14 @@ publishing and the reading of a fault's error code by SDO all happen off this th
 A host that stands still stops SYNC and the targets together. The thread sees it as a
 wake-up one period or more after its instant: a host stall, counted with its length.
 The SYNCs it missed are not sent afterwards in a burst, nor skipped (their targets would
-jump the drives ahead by the stall): the cycle goes on from the next SYNC number, later
-than the service's time by the stall (the lag), and its feedback stays stamped ``t_k``,
-the service's time of the targets it played, so that the service's following error
-compares like with like. The lag is dropped where nothing moves: while the service holds
-the robot still over the lag's SYNCs, or while the drives are not enabled. A lag beyond
-``max_lag`` is a fault of kind ``sync_late``: the master quick-stops the drives.
+jump the drives ahead by the stall): the cycle goes on from the next SYNC number at once
+(one late SYNC), then on a grid later than the service's time by the stall (the lag),
+and its feedback stays stamped ``t_k``, the service's time of the targets it played, so
+that the service's following error compares like with like. The lag is dropped where
+nothing moves: while the service holds the robot still over the lag's SYNCs, or while no
+drive follows its targets (a whole number of periods: the rest is the grid's phase). A
+lag beyond ``max_lag`` is a fault of kind ``sync_late``: the master quick-stops the
+drives.
 
 The service's setpoints running out for ``watchdog`` is an ``underrun``: quick stop too,
 and the service's brake stays on until a hold where the drives stand (its reset).
@@ -146,6 +148,7 @@ class WallCycle:
                     m.quick_stop("sync_late", t)
                 before = m.counters()
                 fb = m.wall_cycle(self._q, self._tau, due)
+                m.late_at.discard(m.k - 1)  # counted
                 if fb is not None:
                     self._here = fb.q
                 if fb is not None and sent is not None:  # SYNC k − 1's answer
@@ -171,23 +174,25 @@ class WallCycle:
             sleep_until(due + stall)
 
     def _behind(self, due: float, now: float, period: float) -> float:
-        """The instant of this SYNC: ``due``, or after a host stall the latest instant
-        of the shifted grid at or before now (the lag grows by the SYNCs missed)."""
+        """The instant of this SYNC: ``due``, or after a host stall now, the grid moved
+        by the stall (the lag grows by it). The SYNC that the stall held up is late, and
+        counted so; the ones after it keep their period again. (Shifted by whole
+        periods only, this one would go out anywhere in its period, late by chance.)"""
         behind = now - due
         if behind < period:
             return due
         c = self.counters
-        missed = math.floor(behind / period)
         c.host_stalls += 1
         c.host_stall_longest = max(c.host_stall_longest, behind)
-        c.lag += missed * period
+        c.lag += behind
         c.lag_longest = max(c.lag_longest, c.lag)
-        return due + missed * period
+        self.master.late_at.add(self.master.k)  # the drives saw one SYNC come late
+        return now
 
     def _drop_lag(self, period: float) -> None:
         """Catch up with the service's time where that moves nothing."""
         c, m = self.counters, self.master
-        cycles = round(c.lag / period)
+        cycles = math.floor(c.lag / period + 1e-9)  # the rest stays as the grid's phase
         if cycles <= 0:
             return
         with self.lock:
@@ -195,7 +200,7 @@ class WallCycle:
             still = not m.following or self.inbox.still(m.k, cycles)
         if still:
             m.advance(cycles)
-            c.lag = max(c.lag - cycles * period, 0.0)
+            c.lag -= cycles * period
             c.lag_dropped += 1
 
 

@@ -226,7 +226,8 @@ def test_a_host_stall_mid_move_makes_a_lag_and_nothing_jumps(wall: WallBench) ->
     wall.put(move, 3.0, wall.now_t() - 0.02)
     k = wall.master.k + round(0.25 / wall.master.timing.period)  # mid-move
     wall.cycle.stalls_at[k] = 0.06  # the cycle thread stands still 60 ms
-    end = wall.wait_for(lambda f: f.t > start + 1.0 and wall.cycle.counters.lag == 0.0,
+    period = wall.master.timing.period  # what is left of a lag is the grid's phase
+    end = wall.wait_for(lambda f: f.t > start + 1.0 and wall.cycle.counters.lag < period,
                         "the move's end, the lag dropped at rest")  # fmt: skip
     c = wall.cycle.counters
     assert c.host_stalls >= 1 and c.host_stall_longest >= 0.05
