@@ -23,8 +23,9 @@ drive follows its targets (a whole number of periods: the rest is the grid's pha
 lag beyond ``max_lag`` is a fault of kind ``sync_late``: the master quick-stops the
 drives.
 
-The service's setpoints running out for ``watchdog`` is an ``underrun``: quick stop too,
-and the service's brake stays on until a hold where the drives stand (its reset).
+The service's setpoints running out for ``watchdog`` is an ``underrun``: quick stop too.
+After either stop the service's brake stays on until a hold where the drives stand (its
+reset).
 
 With simulated drives, the devices stand still with the host, so a lag costs them
 nothing; a real drive that misses SYNCs for longer than it tolerates faults instead
@@ -139,13 +140,11 @@ class WallCycle:
                     starved_since = now if starved_since is None else starved_since
                     if now - starved_since > self.watchdog:
                         log.warning("no setpoints for %.3f s: quick stop", now - starved_since)
-                        with self.lock:
-                            self.inbox.braked = True  # until a hold where they stand
-                        m.quick_stop("underrun", t)
+                        self._quick_stop("underrun", t)
                 if self.counters.lag > self.max_lag and not m.quick_stopping:
                     log.warning("%.3f s behind the service's time: quick stop",
                                 self.counters.lag)  # fmt: skip
-                    m.quick_stop("sync_late", t)
+                    self._quick_stop("sync_late", t)
                 before = m.counters()
                 fb = m.wall_cycle(self._q, self._tau, due)
                 m.late_at.discard(m.k - 1)  # counted
@@ -162,6 +161,15 @@ class WallCycle:
         except PrrsError as exc:
             log.error("the drive cycle stopped: %s", exc)
             self.failure = exc.message
+
+    def _quick_stop(self, kind: str, t: float) -> None:
+        """The master's own stop. The service's brake goes on with it, and only a hold
+        where the drives stand (the service's reset) releases it: without it, a stop
+        while another fault was latched (or before the service started) left the drives
+        quick-stopped for good, as the release of a brake never put on does nothing."""
+        with self.lock:
+            self.inbox.braked = True
+        self.master.quick_stop(kind, t)
 
     def _injected(self, k: int, due: float) -> None:
         """Tests: a SYNC sent late (past the window), or the thread standing still."""
