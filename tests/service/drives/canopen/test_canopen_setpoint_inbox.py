@@ -72,3 +72,13 @@ def test_a_batch_supersedes_the_switches_of_what_it_replaces() -> None:
     box.put(batch(0.006, 12, HERE), brake=False)  # the reset's hold replaces them from 6 ms
     assert box.switch(2, HERE) is False  # released at 8 ms
     assert box.switch(3, HERE) is None and not box.braked  # no stale brake at 12 ms
+
+
+def test_targets_are_still_over_a_hold_and_before_any_setpoint() -> None:
+    box = SetpointInbox(CycleTiming())
+    assert box.still(0, 5)  # nothing buffered: the cycle holds its last targets
+    box.put(batch(0.0, 100, HERE), brake=False)
+    assert box.still(2, 5)  # a hold: SYNC 2's target to SYNC 7's are one position
+    assert not box.still(2, 50)  # past the batch's end: not known to be still
+    box.put(batch(0.05, 50, HERE, moving=True), brake=False)
+    assert not box.still(2, 15)  # the move from 50 ms on
