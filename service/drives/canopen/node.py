@@ -373,6 +373,9 @@ class CanopenDrives:
         feedback's time] go out late; ``stall``: the cycle thread stands still ``code``
         ms at that SYNC."""
         k = math.ceil(at / self.timing.period - 1e-9)
+        if kind == "late_sync" and self.wall is not None:
+            self.wall.late_from(k, max(code, 1))
+            return
         with self._cond:
             if kind == "late_sync":
                 self.master.late_at.update(range(k, k + max(code, 1)))

@@ -100,6 +100,7 @@ class WallCycle:
         self._switches, self._heard, self._emit = switches, heard_service, emit
         self.counters = StallCounters()
         self.stalls_at: dict[int, float] = {}  # injected: SYNC number → [s] to stand still
+        self._late: tuple[int, int] = (0, 0)  # injected: from SYNC number, how many late
         self.failure: str | None = None
         self._q = np.asarray(q0, dtype=float)
         self._tau = np.zeros(len(q0))
@@ -171,27 +172,40 @@ class WallCycle:
             self.inbox.braked = True
         self.master.quick_stop(kind, t)
 
+    def late_from(self, k: int, count: int) -> None:
+        """Tests: the ``count`` SYNCs sent from number ``k`` on go out late, past the
+        window (SYNC numbers, not instants: the lag's drop may skip numbers)."""
+        with self.lock:
+            self._late = (k, count)
+
     def _injected(self, k: int, due: float) -> None:
         """Tests: a SYNC sent late (past the window), or the thread standing still."""
         m = self.master
-        if k in m.late_at:
-            m.late_at.discard(k)
+        with self.lock:
+            first, left = self._late
+            late = left > 0 and k >= first
+            if late:
+                self._late = (first, left - 1)
+        if late:
             sleep_until(due + m.cfg.sync_window + 1e-3)
         stall = self.stalls_at.pop(k, None)
         if stall is not None:
             sleep_until(due + stall)
 
     def _behind(self, due: float, now: float, period: float) -> float:
-        """The instant of this SYNC: ``due``, or after a host stall now, the grid moved
-        by the stall (the lag grows by it). The SYNC that the stall held up is late, and
-        counted so; the ones after it keep their period again. (Shifted by whole
-        periods only, this one would go out anywhere in its period, late by chance.)"""
+        """The instant of this SYNC: ``due``, or, woken later than the SYNC window, now,
+        the grid moved by the delay (the lag grows by it; a period or more is a host
+        stall). That SYNC is late, and counted so; the ones after it keep their period.
+        (Kept on the old grid, a thread held up 2-4 ms for a few cycles made each of
+        them late, three in a row a fault; shifted by whole periods after a stall, the
+        next SYNC went out anywhere in its period.)"""
         behind = now - due
-        if behind < period:
+        if behind <= self.master.cfg.sync_window:
             return due
         c = self.counters
-        c.host_stalls += 1
-        c.host_stall_longest = max(c.host_stall_longest, behind)
+        if behind >= period:
+            c.host_stalls += 1
+            c.host_stall_longest = max(c.host_stall_longest, behind)
         c.lag += behind
         c.lag_longest = max(c.lag_longest, c.lag)
         self.master.late_at.add(self.master.k)  # the drives saw one SYNC come late

@@ -179,8 +179,7 @@ def test_late_syncs_are_counted_three_in_a_row_are_a_fault_and_a_reset_recovers(
     k = wall.master.k + 25
     t_late = wall.master.timing.sync_time(k)
     before = wall.latest().counters["late_syncs"]  # a loaded host makes some late too
-    with wall.lock:
-        wall.master.late_at.update({k, k + 1, k + 2})  # sent past the window, for real
+    wall.cycle.late_from(k, 3)  # sent past the window, for real
     fb = wall.wait_for(lambda f: f.t >= t_late + 0.012, "the late SYNCs' answers")
     assert fb.counters["late_syncs"] >= before + 3
     assert wall.master.fault is not None and wall.master.fault.kind == "sync_late"
