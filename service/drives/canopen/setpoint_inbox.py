@@ -67,9 +67,10 @@ class SetpointInbox:
 
     def still(self, k: int, cycles: int) -> bool:
         """Whether the targets of SYNC k to k + ``cycles`` are all the same position
-        (the service holds the robot still there), or none of them is buffered yet (the
-        cycle holds its last targets): skipping those SYNCs moves nothing."""
-        if self.buffer.covered_index < self.timing.target_index(k):
+        (the service holds the robot still there), or none is buffered yet (before the
+        service's first setpoints the cycle holds its targets): skipping those SYNCs
+        moves nothing."""
+        if self.buffer.covered_index < 0:
             return True
         first = self.buffer.get(self.timing.target_index(k))
         if first is None:

@@ -193,19 +193,18 @@ class WallCycle:
             sleep_until(due + stall)
 
     def _behind(self, due: float, now: float, period: float) -> float:
-        """The instant of this SYNC: ``due``, or, woken later than the SYNC window, now,
-        the grid moved by the delay (the lag grows by it; a period or more is a host
-        stall). That SYNC is late, and counted so; the ones after it keep their period.
-        (Kept on the old grid, a thread held up 2-4 ms for a few cycles made each of
-        them late, three in a row a fault; shifted by whole periods after a stall, the
-        next SYNC went out anywhere in its period.)"""
+        """The instant of this SYNC: ``due``, or after a host stall now, the grid moved
+        by the stall (the lag grows by it). The SYNC that the stall held up is late, and
+        counted so; the ones after it keep their period again. (Shifted by whole
+        periods only, this one would go out anywhere in its period, late by chance;
+        shifted for every SYNC past its window, a soak on a quiet host had ten times
+        the late SYNCs and faulted on them.)"""
         behind = now - due
-        if behind <= self.master.cfg.sync_window:
+        if behind < period:
             return due
         c = self.counters
-        if behind >= period:
-            c.host_stalls += 1
-            c.host_stall_longest = max(c.host_stall_longest, behind)
+        c.host_stalls += 1
+        c.host_stall_longest = max(c.host_stall_longest, behind)
         c.lag += behind
         c.lag_longest = max(c.lag_longest, c.lag)
         self.master.late_at.add(self.master.k)  # the drives saw one SYNC come late

@@ -76,7 +76,7 @@ def test_a_batch_supersedes_the_switches_of_what_it_replaces() -> None:
 
 def test_targets_are_still_over_a_hold_and_before_any_setpoint() -> None:
     box = SetpointInbox(CycleTiming())
-    assert box.still(0, 5)  # nothing buffered: the cycle holds its last targets
+    assert box.still(0, 5)  # nothing buffered yet: the cycle holds its targets
     box.put(batch(0.0, 100, HERE), brake=False)
     assert box.still(2, 5)  # a hold: SYNC 2's target to SYNC 7's are one position
     assert not box.still(2, 50)  # past the batch's end: not known to be still
