@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import struct
 from importlib import resources
+from typing import Any
 
 import canopen
 from canopen.objectdictionary import ODArray, ODRecord, ODVariable
@@ -76,6 +77,7 @@ class SimulatedDrive:
         self._overrides = {(ob.IDENTITY, 4): serial, **(overrides or {})}
         self.dead = False  # an injected dead node: silent on the bus
         self.lose_tpdos = 0  # TPDOs still to be lost (injected)
+        self.lose_heartbeats = 0  # heartbeats still to leave out (injected; -1: all)
         self.persistent_fault: int | None = None  # a fault every reset finds again (its code)
         self._sensed = (hardware.offset, 0.0)
         self.reset()
@@ -90,6 +92,9 @@ class SimulatedDrive:
             for var in self._variables(obj):
                 self.values[(var.index, var.subindex)] = int(var.default or 0)
         self.values.update(self._overrides)
+        # What the PDO objects say, until a write: -1 the RPDOs' COB-IDs, a mapping's index
+        # its entries, minus that its dictionary entries.
+        self._pdo_cache: dict[int, Any] = {}
         self.sense(*self._sensed)  # the encoder does not reset with the communication
         self.sm = DriveStateMachine()
         self.nmt = PRE_OPERATIONAL
@@ -158,6 +163,7 @@ class SimulatedDrive:
         v = int(var.decode_raw(data))
         self._check_write(index, sub, v)
         self.values[(var.index, var.subindex)] = v
+        self._pdo_cache.clear()  # cheap: writes come at bring-up (PDOs only change then)
         if index == ob.MODES:
             self.values[(ob.MODES_DISPLAY, 0)] = v
         elif index == ob.CONTROLWORD:
@@ -227,20 +233,29 @@ class SimulatedDrive:
 
     def rpdo_number(self, cob_id: int) -> int | None:
         """Which of this drive's RPDOs a frame is (valid, synchronous ones only)."""
-        for n in range(2):
-            cob = self.values[(ob.RPDO_COMM + n, 1)]
-            if not cob & 0x80000000 and cob & 0x7FF == cob_id:
-                return n
-        return None
+        cobs: dict[int, int] | None = self._pdo_cache.get(-1)
+        if cobs is None:  # looked up for every frame on the bus: kept until a write
+            cobs = {}
+            for n in range(2):
+                cob = self.values[(ob.RPDO_COMM + n, 1)]
+                if not cob & 0x80000000:
+                    cobs[cob & 0x7FF] = n
+            self._pdo_cache[-1] = cobs
+        return cobs.get(cob_id)
 
     def receive_rpdo(self, n: int, data: bytes) -> None:
         if self.nmt == OPERATIONAL:
             self._rpdo_data[n] = data  # takes effect at the next SYNC (transmission type 1)
 
     def _mapping(self, map_index: int) -> list[tuple[int, int, int]]:
+        cached: list[tuple[int, int, int]] | None = self._pdo_cache.get(map_index)
+        if cached is not None:
+            return cached
         count = self.values[(map_index, 0)]
         entries = [self.values[(map_index, s)] for s in range(1, count + 1)]
-        return [(m >> 16, (m >> 8) & 0xFF, m & 0xFF) for m in entries]
+        out = [(m >> 16, (m >> 8) & 0xFF, m & 0xFF) for m in entries]
+        self._pdo_cache[map_index] = out
+        return out
 
     def on_sync(self, t: float, q: float, qd: float) -> list[Frame]:
         """SYNC at time ``t`` with the slider at ``q`` [m], ``qd`` [m/s]: latch the RPDOs
@@ -250,7 +265,7 @@ class SimulatedDrive:
             return []
         self._sync_count += 1
         for n, data in sorted(self._rpdo_data.items()):
-            self._unpack(self._mapping(ob.RPDO_MAP + n), data)
+            self._unpack(ob.RPDO_MAP + n, data)
         self._rpdo_data.clear()
         self.sense(q, qd)
         self._follow(t, q)
@@ -263,7 +278,7 @@ class SimulatedDrive:
             if self.lose_tpdos > 0:
                 self.lose_tpdos -= 1
                 continue
-            frames.append((cob & 0x7FF, self._pack(self._mapping(ob.TPDO_MAP + n))))
+            frames.append((cob & 0x7FF, self._pack(ob.TPDO_MAP + n)))
         return frames
 
     def sense(self, q: float, qd: float) -> None:
@@ -273,10 +288,17 @@ class SimulatedDrive:
         self.values[(ob.POSITION_ACTUAL, 0)] = self.hardware.counts(q)
         self.values[(ob.VELOCITY_ACTUAL, 0)] = self.hardware.counts_per_second(qd)
 
-    def _unpack(self, mapping: list[tuple[int, int, int]], data: bytes) -> None:
+    def _mapped(self, map_index: int) -> list[tuple[int, int, int, ODVariable]]:
+        """The objects a PDO maps, with their dictionary entries (kept until a write)."""
+        cached: list[tuple[int, int, int, ODVariable]] | None = self._pdo_cache.get(-map_index)
+        if cached is None:
+            cached = [(i, s, b, self._var(i, s)) for i, s, b in self._mapping(map_index)]
+            self._pdo_cache[-map_index] = cached
+        return cached
+
+    def _unpack(self, map_index: int, data: bytes) -> None:
         offset = 0
-        for index, sub, bits in mapping:
-            var = self._var(index, sub)
+        for index, sub, bits, var in self._mapped(map_index):
             raw = data[offset : offset + bits // 8]
             offset += bits // 8
             if len(raw) * 8 == bits:
@@ -285,10 +307,13 @@ class SimulatedDrive:
                 if index == ob.CONTROLWORD:
                     self._controlword(v)
 
-    def _pack(self, mapping: list[tuple[int, int, int]]) -> bytes:
+    def _pack(self, map_index: int) -> bytes:
         out = b""
-        for index, sub, _bits in mapping:
-            out += self.read(index, sub)
+        for index, sub, _bits, var in self._mapped(map_index):
+            if (index, sub) == (ob.STATUSWORD, 0):
+                out += var.encode_raw(self.status())
+            else:
+                out += var.encode_raw(self.values[(var.index, var.subindex)])
         return out
 
     # ---- cyclic synchronous position ---------------------------------------------------
@@ -341,6 +366,9 @@ class SimulatedDrive:
         if period <= 0 or t < self._next_heartbeat - 1e-9:
             return []
         self._next_heartbeat = t + period
+        if self.lose_heartbeats:
+            self.lose_heartbeats -= 1 if self.lose_heartbeats > 0 else 0
+            return []
         return [(0x700 + self.node_id, bytes([self.nmt]))]
 
     def master_heartbeat(self, node_id: int, t: float) -> None:
