@@ -12,9 +12,12 @@ Queryables (exactly one reply per query):
   ``{ns}/config``  the settings (``{}``) or set them (``{"soft_limits": null | BOX}``)
   ``{ns}/config/read``  the settings only (a key of its own: observers may read it)
   ``{ns}/travel``  how far along a 6-D direction: ``{"direction": [6], "from": POSE?}``
+  ``{ns}/servo/start``  arm a servo session: ``{"input", "timeout", "tool", "work", "speed"}``
+  ``{ns}/servo/stop``  a jerk-limited stop that ends the servo session
 Publications: ``{ns}/cmd`` (slider setpoints), ``{ns}/state`` (50 Hz; 10 Hz at rest),
 ``{ns}/events``.
-Subscription: ``{ns}/feedback`` from the drives.
+Subscriptions: ``{ns}/feedback`` from the drives; ``{ns}/servo``, the operator's stream of
+targets ``{"session", "seq", "pose" | "twist", "t"?}``.
 
 On the simulated clock (``--clock sim``) the drives own time, and three more keys exist:
   ``{ns}/sim/run``  queryable of the drives: the time budget ``{"until": T | null}``
@@ -67,6 +70,11 @@ EVENTS = (
     "fault",
     "fault_cleared",
     "motion_failed",
+    "servo_started",
+    "servo_ended",
+    "servo_timeout",
+    "servo_limited",
+    "servo_rejected",
 )
 CLOCKS = ("wall", "sim")
 MODES = ("idle", "moving", "stopping", "fault")
@@ -80,6 +88,8 @@ def keys(robot_id: str = DEFAULT_ROBOT_ID) -> dict[str, str]:
     out |= {"recent": f"{ns}/events/recent", "sim_run": f"{ns}/sim/run", "alive": f"{ns}/alive"}
     out |= {"sim_reset": f"{ns}/sim/reset"}
     out |= {"config": f"{ns}/config", "config_read": f"{ns}/config/read", "travel": f"{ns}/travel"}
+    out |= {"servo_start": f"{ns}/servo/start", "servo": f"{ns}/servo",
+            "servo_stop": f"{ns}/servo/stop"}  # fmt: skip
     return out
 
 

@@ -135,6 +135,11 @@ class Clock(ABC):
         """Whether setpoints may go out now."""
         return True
 
+    def servo_react(self) -> float:
+        """How long after a servo message arrives its plan takes over [s]: the wall
+        clock's ``react`` (the plan must reach the drives before its first sample is due)."""
+        return self.cfg.react
+
     def supersedes_sent(self) -> bool:
         """Whether a new hold (a reset taking over from braked drives) replaces the
         setpoints already sent from now on (the wall clock: at once), or starts after them
@@ -348,6 +353,10 @@ class SimClock(Clock):
 
     def may_send(self) -> bool:
         return self.held == 0
+
+    def servo_react(self) -> float:
+        # Time stands while a runner delivers a message: the next control period.
+        return self.cfg.dt
 
     def supersedes_sent(self) -> bool:
         return False

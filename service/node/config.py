@@ -44,3 +44,7 @@ class ServiceConfig:
     clock: str = "wall"  # "wall" or "sim" (see service.node.clock)
     sim_timeout: float = 5.0  # sim clock: wall seconds without a sign of the drives: fault
     goal: GoalTolerance = field(default_factory=GoalTolerance)
+    # Wall clock: servo messages are planned at most this often (the latest one; the
+    # others are judged and counted): a plan costs a few ms, a 1 kHz stream would fill a
+    # core. The simulated clock plans every message.
+    servo_period: float = 0.010

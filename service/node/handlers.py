@@ -37,6 +37,7 @@ from planner.soft_limits import AXES, SoftLimits
 from planner.trajectory import PlatformState, Trajectory
 from service.node.context import NodeContext
 from service.node.planning import PlannerProcess
+from service.node.servo_follower import ServoFollower
 from service.node.stream import Stream
 from service.node.supervisor import Supervisor
 from service.node.timeline import Segment, Timeline
@@ -62,6 +63,8 @@ class Commands:
         self._planner, self._checker = planner, checker
         self._command_lock = threading.Lock()
         self.soft_limits: SoftLimits | None = None  # set through {ns}/config
+        #: Servo sessions: a stop ends one, a motion replaces one (set by the service).
+        self.servo: ServoFollower | None = None
 
     def handlers(self) -> dict[str, Any]:
         return {
@@ -121,6 +124,13 @@ class Commands:
 
         with self._command_lock:
             tl = self._require_ready()
+            if self.servo is not None and self.servo.session is not None:
+                # A ptp replaces a servo session as it replaces a motion; a path or a
+                # trajectory only from rest (else it stays refused, the session going on).
+                with ctx.lock:
+                    resting = tl.state_at(tl.grid(ctx.now())).at_rest_now
+                if req.kind == "ptp" or resting:
+                    self.servo.end_for_motion()
             epoch = stream.epoch
 
             def plan(t_start: float) -> Trajectory:
@@ -162,6 +172,8 @@ class Commands:
         if self.stream.timeline is None:
             raise FaultActiveError("no feedback from the drives yet: nothing is moving")
         t_start, duration = self.supervisor.stop("requested")
+        if self.servo is not None:
+            self.servo.end_after_stop(t_start + duration)
         return {"ok": True, "starts_at": t_start, "duration": duration}
 
     def reset(self, body: bytes) -> dict[str, Any]:
@@ -192,13 +204,18 @@ class Commands:
         ctx, sup = self.ctx, self.supervisor
         if body.strip() == b'{"brief":true}':  # a runner's poll: the clock, no kinematics
             with ctx.lock:
-                return {"ok": True, "t": ctx.now(), "clock": ctx.cfg.clock, "fault": sup.fault}
+                handled = 0 if self.servo is None else self.servo.handled
+                return {"ok": True, "t": ctx.now(), "clock": ctx.cfg.clock, "fault": sup.fault,
+                        "servo_handled": handled}  # fmt: skip
         with ctx.lock:  # on the sim clock: a consistent picture between two feedbacks
             now = ctx.now()
             msg = sup.state_message(now)
             tl = self.stream.timeline
             cmd = tl.state_at(tl.grid(now)).pose.to_dict() if tl is not None else None
         # pose_cmd: the commanded platform pose (a timed trajectory's first pose is it).
+        if self.servo is not None:  # the state's servo part, and the stream's counts
+            idle = {"session": None, "seq": None, "target": None, "limited": None}
+            msg["servo"] = {**(msg["servo"] or idle), **self.servo.status()}
         return {"ok": True, **msg, "pose_cmd": cmd, "fault": sup.fault}
 
     def recent(self, body: bytes) -> dict[str, Any]:

@@ -40,6 +40,7 @@ from service.node.context import NodeContext, Observer
 from service.node.events import EventLog
 from service.node.handlers import Commands
 from service.node.planning import PlannerProcess, prepare
+from service.node.servo_follower import ServoFollower
 from service.node.stream import Stream
 from service.node.supervisor import Supervisor
 from service.protocol import alive_who, answer, encode, encode_stream, keys
@@ -94,7 +95,10 @@ class MotionService:
         self._planner, self._checker = planners
         answer = Commands(self.ctx, self.stream, self.supervisor, self._planner, self._checker)
         self._commands = answer
-        handlers = answer.handlers()
+        self.servo = ServoFollower(self.ctx, self.stream, self.supervisor,
+                                   lambda: answer.soft_limits)  # fmt: skip
+        answer.servo = self.servo
+        handlers = answer.handlers() | self.servo.handlers()
         self.stopping = threading.Event()
         self.feedback_inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         self._inboxes: dict[str, queue.SimpleQueue[zenoh.Query | None]] = {
@@ -105,9 +109,15 @@ class MotionService:
                 self.keys["feedback"], self._sample_bytes(self.feedback_inbox.put)
             ),
             session.declare_subscriber(self.keys["alive"], self._on_alive),
+            session.declare_subscriber(
+                self.keys["servo"], self._sample_bytes(self.servo.inbox.put)
+            ),
         ] + [session.declare_queryable(self.keys[n], box.put) for n, box in self._inboxes.items()]
         loop = threading.Thread(target=clock.run, args=(self,), name="prrs-stream", daemon=True)
-        self._threads = [loop]
+        servo = threading.Thread(
+            target=self.servo.run, args=(self.stopping,), name="prrs-servo", daemon=True
+        )
+        self._threads = [loop, servo]
         self._threads += [
             threading.Thread(target=self._serve, args=(n, fn), name=f"prrs-{n}", daemon=True)
             for n, fn in handlers.items()
@@ -132,6 +142,7 @@ class MotionService:
         for e in self._entities:
             e.undeclare()
         self.feedback_inbox.put(None)
+        self.servo.inbox.put(None)
         for box in self._inboxes.values():
             box.put(None)
         for th in self._threads:
@@ -156,7 +167,10 @@ class MotionService:
         self, name: str, fn: Callable[[bytes], dict[str, Any]], query: zenoh.Query, raw: bytes
     ) -> dict[str, Any]:
         key = self.keys[name]
-        if name in ("motion", "check", "reset", "config") and str(query.key_expr) != key:
+        if (
+            name in ("motion", "check", "reset", "config", "servo_start")
+            and str(query.key_expr) != key
+        ):
             # A wildcard reaches every queryable at once: it must not start a motion
             # (reset a fault, change a setting) as a side effect. Stop, status,
             # config/read and travel are always safe.
@@ -192,6 +206,7 @@ class MotionService:
             self.stream.start_over()
             self.supervisor.start_over()
             self._commands.soft_limits = None
+            self.servo.start_over()
             self.supervisor.take(msg, t, q, qd)
         self.ctx.emit("world_reset", None, origin=float(t[-1]))
 

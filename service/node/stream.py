@@ -107,7 +107,11 @@ class Stream:
                 problem = self.guard.check(run)
                 if problem is not None:
                     stopping = tl.segment_at(float(run.t[0]))
-                    if stopping is not None and stopping.motion_id is None:
+                    if (
+                        stopping is not None
+                        and stopping.motion_id is None
+                        and stopping.servo_seq is None
+                    ):
                         self.guard.accept_anyway(run)  # a stop goes out regardless
                     else:
                         refused = f"setpoint refused: {problem}"
@@ -116,6 +120,9 @@ class Stream:
             if runs:
                 samples = [m for run in runs for m in run.to_messages()]
                 msg = {"seq": self._seq, "samples": samples, "motion_id": runs[0].motion_id}
+                answered = [r.servo_seq for r in runs if r.servo_seq is not None]
+                if answered:  # the latest servo message this batch answers
+                    msg["servo_seq"] = max(answered)
                 if self.brake:
                     msg["brake"] = True
                 self._seq += 1

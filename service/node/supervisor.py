@@ -10,6 +10,7 @@ motion is refused until reset. How each motion ended is decided here from the fe
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,10 @@ class Supervisor:
 
     def __init__(self, ctx: NodeContext, stream: Stream) -> None:
         self.ctx, self.stream = ctx, stream
+        #: Called with the service time at the end of each step of the streaming loop.
+        self.tickers: list[Callable[[float], None]] = []
+        #: ``state.servo`` (service.node.servo_follower).
+        self.servo_state: Callable[[], dict[str, Any] | None] = lambda: None
         self.start_over()
         stream.refused = self.fault_later
 
@@ -264,6 +269,8 @@ class Supervisor:
                 # (an unknown payload made them ring for seconds): onto the brakes.
                 self.stream.brake = True
             ctx.emit("stopped", None, reason=item[1], at=item[0], brake=self.stream.brake)
+        for fn in self.tickers:
+            fn(now)
 
     # ---- what a person sees ----------------------------------------------------------
 
@@ -277,7 +284,8 @@ class Supervisor:
                 seg = tl.segment_at(now)
                 q_cmd = tl.q_at(now)
             if seg is not None:
-                mode = "moving" if seg.motion_id is not None else "stopping"
+                moving = seg.motion_id is not None or seg.servo_seq is not None
+                mode = "moving" if moving else "stopping"
                 motion_id = seg.motion_id
                 progress = min(
                     1.0, max(0.0, (now - seg.start) / max(seg.trajectory.duration, 1e-9))
@@ -308,4 +316,5 @@ class Supervisor:
             "motion_id": motion_id,
             "progress": progress,
             "brake": self.stream.brake,
+            "servo": self.servo_state(),
         }

@@ -32,8 +32,9 @@ class Segment:
 
     trajectory: Trajectory
     start: float
-    motion_id: str | None  # None for stops
+    motion_id: str | None  # None for stops and servo plans
     cut: float = math.inf  # the last sample time kept when a splice cut it short
+    servo_seq: int | None = None  # a servo plan: the stream message it answers
 
     @property
     def end(self) -> float:
@@ -54,6 +55,7 @@ class Samples:
     qdd: Array
     tau_ff: Array
     motion_id: str | None
+    servo_seq: int | None = None
 
     def to_messages(self) -> list[dict[str, object]]:
         t, q, qd, qdd, tau = (a.tolist() for a in (self.t, self.q, self.qd, self.qdd, self.tau_ff))
@@ -184,6 +186,7 @@ class Timeline:
             j1 = min(j1, round((seg.end - seg.start) / self.dt))  # a cut segment stops early
             sl = slice(j0, j1 + 1)
             ts = seg.start + tr.t[sl]
-            runs.append(Samples(ts, tr.q[sl], tr.qd[sl], tr.qdd[sl], tr.tau_ff[sl], seg.motion_id))
+            runs.append(Samples(ts, tr.q[sl], tr.qd[sl], tr.qdd[sl], tr.tau_ff[sl], seg.motion_id,
+                                seg.servo_seq))  # fmt: skip
             k += j1 - j0 + 1
         return runs
