@@ -19,12 +19,12 @@ Limits by construction:
   acceleration and the target velocity, normalised), so any motion within ruckig's
   per-coordinate limits keeps the norm (a box of equal per-coordinate limits would allow
   √3 times the limit on a diagonal);
-- the slider limits through the Jacobian at the start pose: with q̇ = J [v; ω],
-  |q̇_i| ≤ ‖J_i,v‖ V + ‖J_i,ω‖ W, so the platform limits are scaled as a time scale λ
-  (speed × λ, acceleration × λ², jerk × λ³) until that bound keeps each slider's speed,
-  and the same bound with the accelerations its acceleration; every sample is then
-  measured (:func:`planner.trajectory.build_trajectory`) and a plan that still breaks a
-  limit is replanned slower;
+- the slider limits through the Jacobian at the start pose: the target's velocity and
+  acceleration are scaled as a whole, with the platform limits as a time scale λ
+  (speed × λ, acceleration × λ², jerk × λ³), until q̇ = J [v; ω] keeps each slider's
+  speed and J [v̇; ω̇] its acceleration; every sample is then measured
+  (:func:`planner.trajectory.build_trajectory`) and a plan that still breaks a limit is
+  replanned slower;
 - near the conditioning limit the speed scales down first: by
   (κ_max − κ)/(κ_max − κ_slow) from κ_slow = :data:`SLOW_CONDITION` κ_max on;
 - the target itself is moved inside the soft limits (clipped per axis of the box) and
@@ -38,12 +38,21 @@ Limits by construction:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    OutputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+)
 
 from control.kinematics import inverse_kinematics, jacobian_condition
 from control.pose import matrix_from_rpy, rpy_from_matrix
@@ -131,15 +140,16 @@ def coordinate_limits(lim: MotionLimits, su: Array, sw: Array) -> tuple[Array, A
     return v, a, j
 
 
-def jacobian_speed(robot: Robot, jacobian: Array, vmax: Array, amax: Array) -> float:
-    """The largest time scale λ ≤ 1 under which the slider speeds and accelerations stay
-    inside their limits for every platform motion inside the per-coordinate limits
-    ``vmax``, ``amax`` (6,): |q̇_i| ≤ Σ_j |J_ij| vmax_j, the exact maximum over that box
-    (and the same with the accelerations, leaving out the velocity-product terms, which
-    the measurement of every sample catches)."""
+def jacobian_speed(robot: Robot, jacobian: Array, velocity: Array, accel: Array) -> float:
+    """The largest time scale λ ≤ 1 under which the target's own motion keeps the slider
+    limits through the Jacobian at the start pose: q̇ = J [v; ω] within the slider speed
+    for the target velocity, and J [v̇; ω̇] (the velocity-product terms left out) within
+    the slider acceleration for its acceleration (λ² scales those). What the pursuit adds
+    on the way is measured on every sample, and a plan that breaks a limit is replanned
+    slower (:func:`follow`)."""
     sl = robot.limits.slider
-    speed = float(np.max(np.abs(jacobian) @ vmax))
-    accel = float(np.max(np.abs(jacobian) @ amax))
+    speed = float(np.max(np.abs(jacobian @ velocity)))
+    accel = float(np.max(np.abs(jacobian @ accel)))
     lam = 1.0
     if speed > sl.velocity:
         lam = min(lam, sl.velocity / speed)
@@ -225,16 +235,20 @@ def pursue(
     d = (goal - x0) if goal is not None else vt
     su = norm_shares(d[:3], start.twist[:3], start.accel[:3], vt[:3])
     sw = norm_shares(d[3:], start.twist[3:], start.accel[3:], vt[3:])
-    vmax, amax, jmax = coordinate_limits(lim, su, sw)
-    lam = jacobian_speed(robot, jacobian, vmax, amax)
-    vmax, amax, jmax = vmax * lam, amax * lam**2, jmax * lam**3
+    at = np.zeros(6) if target.acceleration is None else target.acceleration
+    lam = jacobian_speed(robot, jacobian, vt, at)
+    vt, at = vt * lam, at * lam**2
+    scaled = lim.scaled(lam)
+    vmax, amax, jmax = coordinate_limits(scaled, su, sw)
     inp, out = InputParameter(6), OutputParameter(6)
     inp.current_position, inp.current_velocity = x0, start.twist.copy()
     inp.current_acceleration = start.accel.copy()
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = vmax, amax, jmax
+    # Time-synchronized (ruckig's default): minimum_duration holds for every coordinate
+    # only then; the rotation's feedforward keeps it from holding the translation back.
+    inp.synchronization = Synchronization.Time
     # the target velocity per coordinate inside its share (ruckig refuses one above it)
     vt = np.clip(vt, -vmax * (1 - 1e-9), vmax * (1 - 1e-9))
-    at = np.zeros(6) if target.acceleration is None else target.acceleration
     otg = Ruckig(6, dt)
     rows = [(x0, start.twist.copy(), start.accel.copy(), np.zeros(6))]
     n_max = round(MAX_PLAN / dt)
@@ -254,7 +268,7 @@ def pursue(
             # Pursuit: the state the target will have LOOK_AHEAD from now (its velocity
             # and acceleration carried on), reached in no less than that: a profile that
             # meets the stream instead of racing to it (a time-optimal one to a moving
-            # state backs up first when the state is close and fast).
+            # state close by runs past it and back).
             h = tau + dt + LOOK_AHEAD
             inp.control_interface = ControlInterface.Position
             inp.target_position = goal + vt * h + at * h * h / 2

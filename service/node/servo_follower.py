@@ -183,21 +183,21 @@ class ServoFollower:
         """Judge ``payloads`` in order and plan the latest valid one."""
         ctx = self.ctx
         latest: StreamTarget | None = None
-        with ctx.lock:
-            now = ctx.now()
-            s = self.session
-            for p in payloads:
-                self.totals["received"] += 1
-                if s is None:
-                    self.totals["dropped"] += 1
-                    continue
-                try:
-                    latest = s.take(p, now)
-                except RejectedError as why:
-                    self.totals["dropped"] += 1
-                    self.totals["stale"] += why.reason == "stale"
-                    log.debug("servo message dropped: %s", why)
         try:
+            with ctx.lock:
+                now = ctx.now()
+                s = self.session
+                for p in payloads:
+                    self.totals["received"] += 1
+                    if s is None:
+                        self.totals["dropped"] += 1
+                        continue
+                    try:
+                        latest = s.take(p, now)
+                    except RejectedError as why:
+                        self.totals["dropped"] += 1
+                        self.totals["stale"] += why.reason == "stale"
+                        log.debug("servo message dropped: %s", why)
             if s is not None and latest is not None:
                 self._last_plan = time.monotonic()
                 self._plan(s, latest)

@@ -92,6 +92,7 @@ class StreamTarget:
     period: float
     arrived: float  # service time [s]
     raw: dict[str, Any]  # the message's pose or twist, as sent (for the state)
+    chord: Array  # (6,) the mean velocity since the message before (zero: none)
 
 
 @dataclass
@@ -176,17 +177,22 @@ class ServoSession:
             # moves the platform origin: v_p = v_tool − ω × r, r from its commanded pose)
             v = np.concatenate([Rw @ tw[:3], Rw @ tw[3:]])
             return StreamTarget(seq, None, None, v, zero, period if fresh else 0.0, now,
-                                {"twist": tw.tolist()})  # fmt: skip
+                                {"twist": tw.tolist()}, zero)  # fmt: skip
         pose = Pose.from_dict(body, "pose")
         p, R = platforms_from_tools(frames, pose.position, pose.rotation)
         p0, R0 = p[0], R[0]
-        vel, acc = zero, zero
+        vel, acc, chord = zero, zero, zero
         if fresh and prev is not None and prev.position is not None and prev.rotation is not None:
-            vel = np.concatenate([(p0 - prev.position) / period,
-                                  log_so3(R0 @ prev.rotation.T) / period])  # fmt: skip
+            # The chord's velocity is the target's half a period ago; the chords' difference
+            # its acceleration there: carried to now, v = chord + a·period/2.
+            chord = np.concatenate([(p0 - prev.position) / period,
+                                    log_so3(R0 @ prev.rotation.T) / period])  # fmt: skip
             if prev.period > 0.0:
-                acc = (vel - prev.velocity) / (0.5 * (period + prev.period))
-        return StreamTarget(seq, p0, R0, vel, acc, period if fresh else 0.0, now, pose.to_dict())
+                acc = (chord - prev.chord) / (0.5 * (period + prev.period))
+            vel = chord + acc * (0.5 * period)
+        return StreamTarget(
+            seq, p0, R0, vel, acc, period if fresh else 0.0, now, pose.to_dict(), chord
+        )
 
     def rejected_report(self) -> dict[str, Any] | None:
         """The drops since the last report ({count, reasons}), or None; resets them."""

@@ -204,6 +204,56 @@ class SimRun:
     def advance(self, dt: float) -> None:
         self.run_until(self.t + dt)
 
+    def wait_servo(self, handled: int) -> None:
+        """Wait (time standing) until the service has taken ``handled`` servo messages in
+        all: a message published now is then planned at this simulated instant."""
+        deadline = time.monotonic() + self.wall_timeout
+        while True:
+            s = self.client.request("status", b'{"brief":true}')
+            if int(s.get("servo_handled", 0)) >= handled:
+                return
+            if time.monotonic() > deadline:
+                raise RunError(f"the service did not take servo message {handled} in "
+                               f"{self.wall_timeout:g} s of wall time; logs in {self.stack.tmp}")  # fmt: skip
+            time.sleep(0.0005)
+
+    def servo_stream(
+        self,
+        times: Sequence[float],
+        poses: Sequence[Sequence[float]],
+        *,
+        start: dict[str, Any] | None = None,
+        rate: float | None = None,
+        jitter: float = 0.0,
+        drop: float = 0.0,
+        seed: int = 0,
+        stop: bool = True,
+    ) -> dict[str, Any]:
+        """Arm a servo session (``start``: the body of ``servo/start``), deliver the
+        targets ``times`` [s from now] and ``poses`` [x, y, z(, roll, pitch, yaw)] at
+        simulated instants (:mod:`service.stack.servo_stream`: ``rate`` resamples, seeded
+        ``jitter`` and ``drop``), then, with ``stop``, ``servo/stop`` and time until the
+        session has ended. Returns ``{"session", "delivered", "ended"}`` (the
+        servo_ended event, or None without ``stop``)."""
+        from service.stack.servo_stream import check_targets, deliver, resample, schedule
+
+        times, poses = check_targets(list(times), [list(p) for p in poses])
+        if rate is not None:
+            times, poses = resample(times, poses, rate)
+        reply = self.client.request("servo_start", start or {})
+        session = reply["session"]
+        t0 = self.t
+        sent = deliver(self, session, schedule(times, poses, jitter=jitter, drop=drop,
+                                               seed=seed), t0)  # fmt: skip
+        ended = None
+        if stop:
+            since = self.last_seq
+            self.new_events()
+            since = max(since, -1)
+            self.client.request("servo_stop", {})
+            ended = self.wait_event("servo_ended", since_seq=since)
+        return {"session": session, "delivered": sent, "ended": ended}
+
     # ---- requests and events ---------------------------------------------------------
 
     def new_events(self) -> list[dict[str, Any]]:
