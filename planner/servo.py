@@ -38,7 +38,6 @@ Limits by construction:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,12 +148,12 @@ def jacobian_speed(robot: Robot, jacobian: Array, velocity: Array, accel: Array)
     slower (:func:`follow`)."""
     sl = robot.limits.slider
     speed = float(np.max(np.abs(jacobian @ velocity)))
-    accel = float(np.max(np.abs(jacobian @ accel)))
+    push = float(np.max(np.abs(jacobian @ accel)))
     lam = 1.0
     if speed > sl.velocity:
         lam = min(lam, sl.velocity / speed)
-    if accel > sl.acceleration:
-        lam = min(lam, float(np.sqrt(sl.acceleration / accel)))
+    if push > sl.acceleration:
+        lam = min(lam, float(np.sqrt(sl.acceleration / push)))
     return lam
 
 

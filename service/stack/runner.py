@@ -213,8 +213,10 @@ class SimRun:
             if int(s.get("servo_handled", 0)) >= handled:
                 return
             if time.monotonic() > deadline:
-                raise RunError(f"the service did not take servo message {handled} in "
-                               f"{self.wall_timeout:g} s of wall time; logs in {self.stack.tmp}")  # fmt: skip
+                raise RunError(
+                    f"the service did not take servo message {handled} in "
+                    f"{self.wall_timeout:g} s of wall time; logs in {self.stack.tmp}"
+                )
             time.sleep(0.0005)
 
     def servo_stream(

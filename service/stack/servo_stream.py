@@ -43,8 +43,10 @@ class Delivery:
     pose: tuple[float, ...]
 
 
-def read_csv(path: str | Path, *, mm: bool = False, deg: bool = False) -> tuple[list[float],
-                                                                                list[list[float]]]:  # fmt: skip
+Targets = tuple[list[float], list[list[float]]]  # times [s], poses [x, y, z, r, p, y]
+
+
+def read_csv(path: str | Path, *, mm: bool = False, deg: bool = False) -> Targets:
     """The times and poses of a CSV file with a header ``t,x,y,z[,roll,pitch,yaw]``
     (``mm``: positions in millimetres; ``deg``: angles in degrees)."""
     try:
@@ -70,12 +72,12 @@ def read_csv(path: str | Path, *, mm: bool = False, deg: bool = False) -> tuple[
     return times, poses
 
 
-def check_targets(times: Any, poses: Any, where: str = "servo") -> tuple[list[float],
-                                                                       list[list[float]]]:  # fmt: skip
+def check_targets(times: Any, poses: Any, where: str = "servo") -> Targets:
     """Times (increasing, finite, ≥ 0) and poses (6 finite numbers each, or 3: no rotation)."""
-    if not isinstance(times, list) or not isinstance(poses, list) or len(times) != len(poses):
-        raise InvalidRequestError(f"{where}: times and poses must be lists of one length",
-                                  field="times")  # fmt: skip
+    if not (isinstance(times, list) and isinstance(poses, list) and len(times) == len(poses)):
+        raise InvalidRequestError(
+            f"{where}: times and poses must be lists of one length", field="times"
+        )
     if not 1 <= len(times) <= MAX_MESSAGES:
         raise InvalidRequestError(f"{where}: 1 to {MAX_MESSAGES} targets", field="times")
     out_p: list[list[float]] = []
@@ -94,8 +96,7 @@ def check_targets(times: Any, poses: Any, where: str = "servo") -> tuple[list[fl
     return [float(t) for t in times], out_p
 
 
-def resample(times: Sequence[float], poses: Sequence[Sequence[float]], rate: float) -> tuple[
-        list[float], list[list[float]]]:  # fmt: skip
+def resample(times: Sequence[float], poses: Sequence[Sequence[float]], rate: float) -> Targets:
     """The targets at ``rate`` [Hz] from the first time to the last, linearly interpolated
     per coordinate (poses vary slowly between rows: rpy is interpolated as numbers)."""
     t = np.asarray(times, dtype=float)
