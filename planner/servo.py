@@ -5,10 +5,12 @@ One plan answers one target (the latest of a stream). From the commanded state a
 instant the plan starts, ruckig's online interface (``Ruckig.update`` once per control
 period) pursues the target in the coordinates x = [p; φ], R = exp(φ) R0 (as
 :mod:`planner.ptp`): in pose mode the target position moves on with the stream's velocity
-for one stream period (``hold``) and then stands, x*(τ) = x_t + v_t·min(age + τ, hold),
-and its target velocity is v_t until then and zero after; in twist mode the target is the
-velocity alone (ruckig's velocity interface). When no newer target has replaced the plan
-``timeout`` after its message, the plan brakes (velocity interface to zero): a plan always
+for one stream period (``hold``): the pursuit meets the state the target will have
+:data:`LOOK_AHEAD` on (x_t + v_t h + a_t h²/2 at h = age + τ + LOOK_AHEAD, velocity
+v_t + a_t h); after that period the plan comes to rest at x_t itself; in twist mode the
+target is the velocity alone (ruckig's velocity interface). When no newer target has
+replaced the plan ``timeout`` after its message, the plan brakes (velocity interface to
+zero) wherever it is: a plan always
 ends in a jerk-limited stop and rest, so whatever happens to the stream or the host, the
 drives' buffer ends in a stop, never in a hole.
 
@@ -38,6 +40,7 @@ Limits by construction:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -250,58 +253,75 @@ def pursue(
     vt = np.clip(vt, -vmax * (1 - 1e-9), vmax * (1 - 1e-9))
     otg = Ruckig(6, dt)
     rows = [(x0, start.twist.copy(), start.accel.copy(), np.zeros(6))]
+    tails: list[tuple[Array, Array, Array, Array]] = []
     n_max = round(MAX_PLAN / dt)
+    # The first sample at or after the timeout: from it on, the plan brakes.
+    brake_at = max(1, math.ceil((target.timeout - target.age) / dt - 1e-9))
     braking = False
-    tail: tuple[Array, Array, Array, Array] | None = None
-    for k in range(1, n_max + 1):
-        tau = target.age + (k - 1) * dt  # message age at the state being updated from
-        if not braking and tau >= target.timeout:
+    k = 1
+    while k <= n_max:
+        if not braking and k - 1 >= brake_at:
             braking = True
         pursuing = (k - 1) * dt < target.hold - 1e-9  # one stream period from the start
-        settled = braking or (goal is not None and not pursuing)
         if braking or goal is None:
             inp.control_interface = ControlInterface.Velocity
             inp.target_velocity = np.zeros(6) if braking else vt
             inp.target_acceleration = np.zeros(6)
+            inp.minimum_duration = None
         elif pursuing:
             # Pursuit: the state the target will have LOOK_AHEAD from now (its velocity
             # and acceleration carried on), reached in no less than that: a profile that
             # meets the stream instead of racing to it (a time-optimal one to a moving
             # state close by runs past it and back).
-            h = tau + dt + LOOK_AHEAD
+            h = target.age + k * dt + LOOK_AHEAD
             inp.control_interface = ControlInterface.Position
             inp.target_position = goal + vt * h + at * h * h / 2
             inp.target_velocity = np.clip(vt + at * h, -vmax * (1 - 1e-9), vmax * (1 - 1e-9))
             inp.target_acceleration = np.clip(at, -amax * (1 - 1e-9), amax * (1 - 1e-9))
             inp.minimum_duration = LOOK_AHEAD
         else:
+            # The stream period is over: to rest at the latest target itself (a stream
+            # that ends ends where it said, not where its velocity pointed).
             inp.control_interface = ControlInterface.Position
-            inp.target_position = goal + vt * (target.age + target.hold)
+            inp.target_position = goal
             inp.target_velocity = np.zeros(6)
             inp.target_acceleration = np.zeros(6)
             inp.minimum_duration = None
         result = otg.update(inp, out)
         if result not in (Result.Working, Result.Finished):
             raise RuckigError(f"ruckig: {result}")
-        if settled and (goal is not None or braking):
-            # The input no longer changes: the rest of this trajectory is the plan's.
-            # (A twist plan changes its input once more, when it brakes.)
-            if goal is not None or braking:
-                rk = out.trajectory
-                left = max(0.0, rk.duration - out.time)
-                times = out.time + dt * np.arange(0, int(np.ceil(left / dt - 1e-9)) + 1)
-                tail = sample_trajectory(rk, np.minimum(times, rk.duration))
-                break
+        settled = braking or (goal is not None and not pursuing) or (goal is None and k >= 2)
+        if settled:
+            # The input no longer changes until the plan brakes: the rest of ruckig's
+            # trajectory is the plan's, sampled at once (samples k, k + 1, ...).
+            rk = out.trajectory
+            left = max(0.0, rk.duration - out.time)
+            n = math.ceil(left / dt - 1e-9) + 1
+            if not braking and k + n - 1 > brake_at:
+                n = brake_at - k + 1  # up to the timeout's sample; the stop follows
+            times = out.time + dt * np.arange(n)
+            tail = sample_trajectory(rk, times)
+            tails.append(tail)
+            k += n
+            if goal is None and not braking and k - 1 < brake_at:
+                # A twist holds at its velocity until the timeout's sample.
+                steps = np.arange(1, brake_at - k + 2)[:, None] * dt
+                x1, v1 = tail[0][-1], tail[1][-1]
+                zero = np.zeros((len(steps), 6))
+                tail = (x1 + v1 * steps, np.tile(v1, (len(steps), 1)), zero, zero)
+                tails.append(tail)
+                k += len(steps)
+            elif braking or k - 1 < brake_at:
+                break  # at rest (braked, or the target reached before the timeout)
+            inp.current_position, inp.current_velocity = tail[0][-1], tail[1][-1]
+            inp.current_acceleration = tail[2][-1]
+            continue
         rows.append((np.array(out.new_position), np.array(out.new_velocity),
                      np.array(out.new_acceleration), np.array(out.new_jerk)))  # fmt: skip
         out.pass_to_input(inp)
-        if result == Result.Finished and braking:
-            break
+        k += 1
     head = tuple(np.array([r[i] for r in rows]) for i in range(4))
-    if tail is not None:
-        x, xd, xdd, xddd = (np.concatenate([h, t_]) for h, t_ in zip(head, tail, strict=True))
-    else:
-        x, xd, xdd, xddd = head
+    x, xd, xdd, xddd = (np.concatenate([h, *(t_[i] for t_ in tails)]) for i, h in enumerate(head))
     # At rest at the end: ruckig's last state is rest to rounding.
     xd[-1], xdd[-1] = 0.0, 0.0
     return (x, xd, xdd, xddd), lam
@@ -310,7 +330,8 @@ def pursue(
 def sample_trajectory(rk: Any, t: Array) -> tuple[Array, Array, Array, Array]:
     """Position, velocity, acceleration and jerk (N, 6) of a ruckig trajectory at the
     times ``t`` (from its calculation), from its piecewise-cubic profiles: on the segment
-    that holds t, p = p0 + h(v0 + h(a0/2 + h j/6)), v = v0 + h(a0 + h j/2), a = a0 + h j."""
+    that holds t, p = p0 + h(v0 + h(a0/2 + h j/6)), v = v0 + h(a0 + h j/2), a = a0 + h j;
+    after its end, at the final velocity."""
     out = [np.empty((len(t), 6)) for _ in range(4)]
     for k, prof in enumerate(rk.profiles[0]):
         seg_t = [*prof.brake.t, *prof.t]
@@ -322,9 +343,13 @@ def sample_trajectory(rk: Any, t: Array) -> tuple[Array, Array, Array, Array]:
         durations = np.diff(starts)
         i = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(durations) - 1)
         h = np.minimum(t - starts[i], durations[i])
-        out[0][:, k] = ps[i] + h * (vs[i] + h * (acc[i] / 2 + h * js[i] / 6))
-        out[1][:, k] = vs[i] + h * (acc[i] + h * js[i] / 2)
-        out[2][:, k] = acc[i] + h * js[i]
+        p = ps[i] + h * (vs[i] + h * (acc[i] / 2 + h * js[i] / 6))
+        v = vs[i] + h * (acc[i] + h * js[i] / 2)
+        # Past its end a profile goes on at its final velocity (its acceleration is zero).
+        beyond = np.maximum(t - starts[-1], 0.0)
+        out[0][:, k] = p + v * beyond
+        out[1][:, k] = v
+        out[2][:, k] = np.where(beyond > 0, 0.0, acc[i] + h * js[i])
         out[3][:, k] = np.where(t >= starts[-1], 0.0, js[i])
     return out[0], out[1], out[2], out[3]
 

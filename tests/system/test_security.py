@@ -575,3 +575,46 @@ def test_stop_stays_available_to_operators(stack: SecureStack) -> None:
         assert np.abs(np.asarray(s["q"]) - np.asarray(s["q_cmd"])).max() < 1e-3
 
     _retry_on_drive_fault(stack, attempt)
+
+
+def test_only_an_operator_servos(stack: SecureStack) -> None:
+    """servo/start and servo/stop answer operators only (an observer's get no reply), and
+    the stream of targets reaches the service from operators only: an observer's message
+    with the operator's own session is never received, and moves nothing."""
+
+    def attempt() -> None:
+        stack.ready()
+        for name in ("servo_start", "servo_stop"):
+            a = time.monotonic()
+            with pytest.raises(ServiceTimeoutError):
+                stack.observer.request(name, {})
+            assert time.monotonic() - a < 3.0
+        session = stack.operator.request("servo_start", {"timeout": 1.0})["session"]
+        received = stack.operator.status()["servo"]["received"]
+        t0, before = stack.operator.status()["t"], _pose(stack)
+        off = {"position": [before[0], before[1] + 0.004, before[2]], "rpy": list(before[3:])}
+        forged = json.dumps({"session": session, "seq": 1, "pose": off}).encode()
+        for _ in range(5):
+            stack.observer.session.put(stack.keys["servo"], forged)
+        time.sleep(0.5)
+        assert stack.operator.status()["servo"]["received"] == received
+        _held_still(stack, t0, before)
+        mine = json.dumps({"session": session, "seq": 1, "pose": {
+            "position": list(before[:3]), "rpy": list(before[3:])}}).encode()  # fmt: skip
+        deadline = time.monotonic() + 5.0
+        while stack.operator.status()["servo"]["received"] == received:
+            stack.operator.session.put(stack.keys["servo"], mine)
+            assert time.monotonic() < deadline, "the operator's servo message never arrived"
+            time.sleep(0.1)
+        assert stack.operator.request("servo_stop", {})["session"] == session
+        ended = [e for e in stack.events_since(t0) if e["event"] == "servo_ended"]
+        deadline = time.monotonic() + 5.0
+        while not ended and time.monotonic() < deadline:
+            time.sleep(0.1)
+            ended = [e for e in stack.events_since(t0) if e["event"] == "servo_ended"]
+        assert ended and ended[-1]["detail"]["reason"] == "stopped"
+        status = stack.operator.status()
+        if status["fault"] is not None and status["fault"]["code"] in DRIVE_FAULTS:
+            raise DriveFaultError(status["fault"])
+
+    _retry_on_drive_fault(stack, attempt)
