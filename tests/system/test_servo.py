@@ -160,7 +160,7 @@ def test_a_timeout_stops_and_the_stream_resumes_without_a_jump(robot: SimRobot) 
         robot.run_until(t1 + 0.004 * k)
         op.send({"pose": pose(v * 0.004 * (25 + k))}, t=1.0 + 0.004 * k)
     robot.advance(0.5)
-    t, q, qd = stream_since(robot, t0)
+    _, q, _ = stream_since(robot, t0)
     assert_smooth(q)
     assert stopped_at[1] > HOME[1]  # it had moved before it stopped
     assert len(events(robot, "servo_timeout")) == 2
@@ -223,8 +223,8 @@ def test_a_ptp_replaces_servo_and_a_fault_ends_it(robot: SimRobot) -> None:
 
     op = Operator(robot, timeout=1.0)
     op.send({"pose": pose(-0.005)})
-    robot.session.put(robot.keys["feedback"],
-                      b'{"t": 1e9, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}')  # fmt: skip
+    broken = b'{"t": 1e9, "q": [NaN, 0, 0, 0, 0, 0], "qd": [0, 0, 0, 0, 0, 0]}'
+    robot.session.put(robot.keys["feedback"], broken)
     robot.advance(0.1)
     ended = events(robot, "servo_ended")
     assert ended[-1]["detail"]["reason"] == "fault"
