@@ -152,7 +152,7 @@ def test_a_timeout_stops_and_the_stream_resumes_without_a_jump(robot: SimRobot) 
     timeouts = events(robot, "servo_timeout")
     assert len(timeouts) == 1 and timeouts[0]["detail"]["seq"] == 25
     assert timeouts[0]["t"] == pytest.approx(t_last + 0.05, abs=0.021)  # a feedback frame
-    t, q, qd = stream_since(robot, t_last)
+    _, q, qd = stream_since(robot, t_last)
     assert np.abs(qd[-1]).max() == 0.0  # at rest
     stopped_at = commanded_poses(ROBOT, q[-1:])[0]
     t1 = robot.t
