@@ -17,7 +17,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -32,6 +32,9 @@ from control.errors import (
 from control.pose import Pose
 from service.network import make_config, open_session
 from service.protocol import DEFAULT_ROBOT_ID, FaultActiveError, keys
+
+if TYPE_CHECKING:
+    from service.servo_client import ServoStream
 
 
 class ServiceInternalError(PrrsError):
@@ -66,6 +69,12 @@ def _frames(body: dict[str, Any], tool: PoseLike | None, work: PoseLike | None) 
         body["tool"] = _pose(tool)
     if work is not None:
         body["work"] = _pose(work)
+
+
+def pose_body(p: PoseLike) -> dict[str, Any]:
+    """A pose as the protocol writes it: a Pose, a ``{"position", "rpy"}`` dict, or
+    [x, y, z] / [x, y, z, roll, pitch, yaw] [m, rad]."""
+    return _pose(p)
 
 
 def _pose(p: PoseLike) -> dict[str, Any]:
@@ -244,6 +253,23 @@ class Client:
 
     def status(self) -> dict[str, Any]:
         return self.request("status")
+
+    def servo(
+        self,
+        *,
+        input: str = "pose",
+        timeout: float = 0.1,
+        tool: PoseLike | None = None,
+        work: PoseLike | None = None,
+        speed: float = 1.0,
+    ) -> ServoStream:
+        """A servo session as a context manager (:mod:`service.servo_client`): armed now,
+        ``send`` streams targets, leaving the block stops to rest and ends it."""
+        from service.servo_client import ServoStream
+
+        body: dict[str, Any] = {"input": input, "timeout": timeout, "speed": speed}
+        _frames(body, tool, work)
+        return ServoStream(self, body)
 
     # ---- waiting ---------------------------------------------------------------------
 

@@ -204,9 +204,10 @@ class Commands:
         ctx, sup = self.ctx, self.supervisor
         if body.strip() == b'{"brief":true}':  # a runner's poll: the clock, no kinematics
             with ctx.lock:
-                handled = 0 if self.servo is None else self.servo.handled
+                servo = self.servo
                 return {"ok": True, "t": ctx.now(), "clock": ctx.cfg.clock, "fault": sup.fault,
-                        "servo_handled": handled}  # fmt: skip
+                        "servo_handled": 0 if servo is None else servo.handled,
+                        "servo_planned": -1 if servo is None else servo.planned_seq}  # fmt: skip
         with ctx.lock:  # on the sim clock: a consistent picture between two feedbacks
             now = ctx.now()
             msg = sup.state_message(now)

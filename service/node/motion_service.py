@@ -112,6 +112,10 @@ class MotionService:
             session.declare_subscriber(
                 self.keys["servo"], self._sample_bytes(self.servo.inbox.put)
             ),
+            session.liveliness().declare_subscriber(
+                f"{self.keys['servo']}/alive/*",
+                lambda s: self.servo.on_token(str(s.key_expr), s.kind == zenoh.SampleKind.PUT),
+            ),
         ] + [session.declare_queryable(self.keys[n], box.put) for n, box in self._inboxes.items()]
         loop = threading.Thread(target=clock.run, args=(self,), name="prrs-stream", daemon=True)
         servo = threading.Thread(

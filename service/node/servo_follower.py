@@ -11,7 +11,9 @@ planned and the others are only judged and counted.
 
 A session ends (``servo_ended`` with the reason) on ``servo/stop`` or ``stop`` (after the
 stop, at rest), on a fault, when a ptp motion replaces it, when a new session replaces
-it, or after :data:`~service.node.servo_session.IDLE_END` without a valid message.
+it, after :data:`~service.node.servo_session.IDLE_END` without a valid message, or when
+the zenoh liveliness token its client holds (``{ns}/servo/alive/SESSION``,
+:mod:`service.servo_client`) goes away.
 ``timeout`` without a valid message is ``servo_timeout``: the plan in force brakes by
 itself then (it was made so), and the next message resumes from wherever the command is,
 without a jump.
@@ -73,12 +75,22 @@ class ServoFollower:
         #: Messages taken so far (judged, and planned when valid): a runner on the
         #: simulated clock waits for this before it lets time run on.
         self.handled = 0
+        #: The seq of the latest message planned (spliced and sent), or -1.
+        self.planned_seq = -1
         self.totals: Counter[str] = Counter()  # received, dropped, stale, all sessions
         self._ending: list[tuple[float, str, str, dict[str, int]]] = []  # (t, id, why, counts)
         self._rejected_told = -math.inf
         self._last_plan = -math.inf  # wall time of the latest plan
+        #: Sessions whose client's liveliness token went away (zenoh's thread puts them).
+        self.gone: queue.SimpleQueue[str] = queue.SimpleQueue()
         supervisor.tickers.append(self.tick)
         supervisor.servo_state = self.state
+
+    def on_token(self, key: str, alive: bool) -> None:
+        """A liveliness token under ``{ns}/servo/alive`` came or went (zenoh's thread:
+        only enqueue)."""
+        if not alive:
+            self.gone.put(key.rsplit("/", 1)[-1])
 
     def handlers(self) -> dict[str, Callable[[bytes], dict[str, Any]]]:
         return {"servo_start": self.start, "servo_stop": self.stop}
@@ -102,6 +114,7 @@ class ServoFollower:
                     fault=fault,
                 )
             self._end_now("replaced")
+            self.planned_seq = -1
             session = ServoSession(settings, ctx.now())
             self.session = session
         react = self.react()
@@ -141,6 +154,7 @@ class ServoFollower:
         with self.ctx.lock:
             self.session = None
             self._ending = []
+            self.planned_seq = -1
 
     def _end_now(self, reason: str) -> None:
         s = self.session
@@ -240,6 +254,7 @@ class ServoFollower:
         if s.timed_out:
             s.timed_out = False
         if plan.trajectory is not None:
+            self.planned_seq = target.seq
             seg = Segment(plan.trajectory, t_s, None, servo_seq=target.seq)
             replaced = self.stream.splice([seg])
             if any(r.motion_id is not None for r in replaced):
@@ -264,7 +279,13 @@ class ServoFollower:
                 _, sid, why, counts = item
                 ctx.emit("servo_ended", None, session=sid, reason=why, **counts)
             s = self.session
+            gone = set()
+            while not self.gone.empty():
+                gone.add(self.gone.get_nowait())
             if s is None:
+                return
+            if s.id in gone:
+                self._end_now("client_gone")
                 return
             if self.supervisor.fault is not None:
                 self._end_now("fault")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -204,13 +204,19 @@ class SimRun:
     def advance(self, dt: float) -> None:
         self.run_until(self.t + dt)
 
-    def wait_servo(self, handled: int) -> None:
+    def wait_servo(self, handled: int, answered: Callable[[], int] | None = None) -> None:
         """Wait (time standing) until the service has taken ``handled`` servo messages in
-        all: a message published now is then planned at this simulated instant."""
+        all: a message published now is then planned at this simulated instant. With
+        ``answered`` (the latest ``servo_seq`` this process has seen on ``{ns}/cmd``),
+        also until the plan of the latest message planned has been seen going out: the
+        drives, which get it from the same put, then have it before time runs on."""
         deadline = time.monotonic() + self.wall_timeout
         while True:
             s = self.client.request("status", b'{"brief":true}')
-            if int(s.get("servo_handled", 0)) >= handled:
+            planned = int(s.get("servo_planned", -1))
+            if int(s.get("servo_handled", 0)) >= handled and (
+                answered is None or answered() >= planned
+            ):
                 return
             if time.monotonic() > deadline:
                 raise RunError(
@@ -345,7 +351,7 @@ class MotionRow:
     motion_id: str | None
     kind: str | None
     tag: str | None
-    outcome: str | None = None  # finished, replaced, stopped, failed, refused
+    outcome: str | None = None  # finished, replaced, stopped, failed, refused, ended
     duration: float | None = None
     max_following_error: float | None = None
     final_position_error: float | None = None
@@ -432,11 +438,30 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
         settle_ended()
         body = step.body
         row = MotionRow(step.index + 1, None, body.get("kind") if step.action == "request"
-                        else "stop", body.get("tag") if isinstance(body.get("tag"), str)
+                        else step.action, body.get("tag") if isinstance(body.get("tag"), str)
                         else None)  # fmt: skip
         rows.append(row)
         prev_motion, prev_stop_seq = None, None
         seq_before = run.events[-1]["seq"] if run.events else -1
+        if step.action == "servo":
+            sent_by_script.update(open_rows)  # a servo stream replaces what runs
+            prev_start = row.starts_at = run.t
+            try:
+                out = run.servo_stream(body["times"], body["poses"], start=body["start"],
+                                       rate=body["rate"], jitter=body["jitter"],
+                                       drop=body["drop"], seed=body["seed"])  # fmt: skip
+            except ServiceTimeoutError:
+                raise
+            except PrrsError as exc:
+                row.outcome, row.error = "refused", {"code": exc.code, "message": exc.message}
+                continue
+            ended = out["ended"]
+            row.duration = float(ended["t"]) - prev_start
+            row.outcome = "ended" if ended["detail"]["reason"] == "stopped" else "failed"
+            if row.outcome == "failed":
+                why = ended["detail"]["reason"]
+                row.error = {"code": f"servo_{why}", "message": f"the servo session ended: {why}"}
+            continue
         try:
             if step.action == "request":
                 reply = run.client.request("motion", body)
@@ -476,7 +501,7 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot) -> RunReport:
     drives = run.drives()
     fault = status.get("fault")
     ok = fault is None and all(
-        r.outcome == "finished"
+        r.outcome in ("finished", "ended")
         or (r.outcome in ("replaced", "stopped") and r.motion_id in sent_by_script)
         for r in rows
     )

@@ -141,15 +141,24 @@ def deliver(run: SimRun, session: str, deliveries: Sequence[Delivery], start: fl
     once the service has taken it."""
     key = run.keys["servo"]
     pub = run.session.declare_publisher(key)
+    seen = [-1]  # the latest servo_seq seen on {ns}/cmd
+
+    def on_cmd(sample: Any) -> None:
+        msg = json.loads(sample.payload.to_bytes())
+        if isinstance(msg.get("servo_seq"), int):
+            seen[0] = max(seen[0], msg["servo_seq"])
+
+    sub = run.session.declare_subscriber(run.keys["cmd"], on_cmd)
     try:
         handled = int(run.client.request("status", b'{"brief":true}')["servo_handled"])
         for d in deliveries:
             run.run_until(start + d.arrives)
             pub.put(message(session, d))
             handled += 1
-            run.wait_servo(handled)
+            run.wait_servo(handled, lambda: seen[0])
     finally:
         pub.undeclare()
+        sub.undeclare()
     return len(deliveries)
 
 

@@ -319,3 +319,37 @@ def test_a_sine_is_followed_with_no_lag_in_steady_state(robot: SimRobot) -> None
                             np.array(poses))  # fmt: skip
     assert lag <= 0.012 and rms <= 0.5e-3, (lag, rms)
     no_fault(robot)
+
+
+def test_the_client_streams_in_a_block_and_a_vanished_client_ends_its_session(
+    robot: SimRobot,
+) -> None:
+    from service.client import Client
+    from service.network import make_config
+
+    handled = int(robot.client.request("status", b'{"brief":true}')["servo_handled"])
+    with robot.client.servo(timeout=0.5) as servo:
+        assert servo.send(pose(0.002)) == 1
+        robot.wait_servo(handled + 1)
+        robot.advance(0.3)
+        assert robot.client.status()["servo"]["seq"] == 1
+    robot.advance(servo.stopped["duration"] if servo.stopped else 0.0)
+    robot.advance(0.05)
+    assert events(robot, "servo_ended")[-1]["detail"]["reason"] == "stopped"
+    assert commanded_poses(ROBOT, robot.stream()["q"][-1:])[0, 1] == pytest.approx(
+        HOME[1] + 0.002, abs=1e-6
+    )
+
+    # Another program's session: it dies (its zenoh session closes) while its servo runs.
+    other = Client(config=make_config(connect=[robot.stack.endpoint], wait_for_peers=False))
+    stream = other.servo(timeout=0.5)
+    session = stream.session
+    robot.advance(0.05)
+    other.session.close()
+    for _ in range(50):
+        robot.advance(0.02)
+        ended = [e for e in events(robot, "servo_ended") if e["detail"]["session"] == session]
+        if ended:
+            break
+    assert ended and ended[0]["detail"]["reason"] == "client_gone"
+    no_fault(robot)
