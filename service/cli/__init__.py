@@ -1,10 +1,11 @@
 """The ``prrs`` command line: ``prrs COMMAND [flags]`` (``python -m service.cli`` too).
 
-The commands come in four groups, one module each: :mod:`~service.cli.offline` (the robot
+The commands come in five groups, one module each: :mod:`~service.cli.offline` (the robot
 model and the planner, no service needed), :mod:`~service.cli.processes` (the service, the
 simulated drives, a router, headless runs, the demo), :mod:`~service.cli.canopen` (the
-CiA 402 master over CANopen) and :mod:`~service.cli.requests` (asking a running
-service). What they share is :mod:`~service.cli.arguments`.
+CiA 402 master over CANopen), :mod:`~service.cli.requests` (asking a running service) and
+:mod:`~service.cli.servo` (streaming targets to it). What they share is
+:mod:`~service.cli.arguments`.
 
 JSON in and out is SI (m, rad). ``--mm`` and ``--deg`` change only what a person types and
 the tables printed for people; ``--json`` output stays SI whatever the flags.
@@ -62,6 +63,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reset": ("requests", "clear a fault after a stop"),
     "status": ("requests", "the service's state and fault"),
     "watch": ("requests", "live state and events"),
+    "servo": ("servo", "stream a CSV file of targets to servo mode"),
 }
 
 

@@ -136,9 +136,15 @@ class Clock(ABC):
         return True
 
     def servo_react(self) -> float:
-        """How long after a servo message arrives its plan takes over [s]: the wall
-        clock's ``react`` (the plan must reach the drives before its first sample is due)."""
+        """How long after a servo message arrives its plan takes over [s], as a rule: the
+        wall clock's ``react`` (the plan must reach the drives before its first sample is
+        due)."""
         return self.cfg.react
+
+    def servo_start(self, now: float, sent_until: float, attempt: int) -> float:
+        """When a servo plan made now may start (a grid time is made of it by the caller):
+        ``react`` after now, longer on each late attempt; it supersedes what was sent."""
+        return now + self.cfg.react * (1 + attempt)
 
     def supersedes_sent(self) -> bool:
         """Whether a new hold (a reset taking over from braked drives) replaces the
@@ -355,8 +361,13 @@ class SimClock(Clock):
         return self.held == 0
 
     def servo_react(self) -> float:
-        # Time stands while a runner delivers a message: the next control period.
-        return self.cfg.dt
+        return self.cfg.sim_lookahead
+
+    def servo_start(self, now: float, sent_until: float, attempt: int) -> float:
+        # After what was sent, never inside it: the drives may have had the budget to
+        # play it already (the runner's next "run until" can overtake the plan on its way
+        # to them), and what they play must not depend on which came first.
+        return max(now, sent_until) + self.cfg.dt
 
     def supersedes_sent(self) -> bool:
         return False

@@ -18,8 +18,9 @@ the zenoh liveliness token its client holds (``{ns}/servo/alive/SESSION``,
 itself then (it was made so), and the next message resumes from wherever the command is,
 without a jump.
 
-On the simulated clock a message is planned from the instant the service has reached
-when it comes, one control period later: a runner delivers messages while time stands
+On the simulated clock a plan starts right after the setpoints already sent (as a motion
+does: the drives may have played them), about ``sim_lookahead`` after its message, and
+its pursuit predicts the target that far; a runner delivers messages while time stands
 (:mod:`service.stack.servo_stream`), and then every run is the same to the bit.
 """
 
@@ -226,7 +227,7 @@ class ServoFollower:
         for attempt in range(3):  # a plan late for its start is made again, later
             with ctx.lock:
                 now = ctx.now()
-                t_s = tl.grid(now + self.react() * (1 + attempt))
+                t_s = tl.grid(ctx.clock.servo_start(now, stream.sent_until, attempt))
                 state = tl.state_at(t_s)
                 soft = self._soft()
             velocity = target.velocity
@@ -244,7 +245,7 @@ class ServoFollower:
                 if ctx.now() >= t_s - cfg.dt and cfg.clock == "wall":
                     continue
                 self._commit(s, target, plan, t_s)
-            stream.send(ctx.now())
+            stream.send(ctx.now(), through=t_s)
             return
         log.warning("servo plan for seq %d missed its start three times", target.seq)
 

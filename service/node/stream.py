@@ -84,15 +84,21 @@ class Stream:
         with self.ctx.lock:
             return self.sent.commanded_q_many(t)
 
-    def send(self, now: float) -> None:
-        """Send the setpoints due up to ``now`` + lookahead that have not gone out yet."""
+    def send(self, now: float, through: float | None = None) -> None:
+        """Send the setpoints due up to ``now`` + lookahead that have not gone out yet;
+        ``through``: at least up to that time, at once (a servo plan spliced right after
+        what was sent goes out with its message's answer, not at the next refill)."""
         ctx, clock = self.ctx, self.ctx.clock
         with ctx.lock:  # the timeline too: a reset may replace it (see hold_here)
             tl = self.timeline
             assert tl is not None
             ahead, refill = clock.buffer(planned=bool(tl.segments))
-            if not clock.may_send() or self.sent_until > now + ahead - refill:
-                return  # planning (time waits), or enough sent: refill in batches
+            if not clock.may_send():
+                return  # planning: time waits
+            if through is not None and through > self.sent_until + 1e-9:
+                ahead = max(ahead, through - now)
+            elif self.sent_until > now + ahead - refill:
+                return  # enough sent: refill in batches
             if not self.sent:  # nothing sent since a hold began: start on time
                 self.sent_until = max(self.sent_until, tl.grid(now))
             # A refill is one message, however many runs of the timeline it spans: a batch

@@ -90,7 +90,8 @@ def assert_smooth(q: np.ndarray) -> None:
 
 def test_a_pose_stream_is_followed_and_every_batch_says_what_it_answers(robot: SimRobot) -> None:
     op = Operator(robot, timeout=0.2)
-    assert op.reply["react"] == DT and op.reply["timeout"] == 0.2
+    react = op.reply["react"]  # the simulated clock's: after the setpoints already sent
+    assert 0 < react <= 0.05 and op.reply["timeout"] == 0.2
     t0 = robot.t
     for k in range(1, 51):  # a 10 mm move in 0.2 s, at 250 Hz
         robot.run_until(t0 + 0.004 * k)
@@ -103,9 +104,9 @@ def test_a_pose_stream_is_followed_and_every_batch_says_what_it_answers(robot: S
     assert np.abs(fk[-1, :3] - (HOME + [0, 0.01, 0])).max() < 1e-9
     cmds = [m for m in robot.stack.seen("cmd") if "servo_seq" in m]
     assert sorted({m["servo_seq"] for m in cmds}) == list(range(1, 51))
-    for m in cmds:  # each plan goes out within the control period after its message
+    for m in cmds:  # each plan takes over within react of its message
         first = min(c["samples"][0]["t"] for c in cmds if c["servo_seq"] == m["servo_seq"])
-        assert first <= t0 + 0.004 * m["servo_seq"] + DT + 1e-9
+        assert first <= t0 + 0.004 * m["servo_seq"] + react + DT + 1e-9
     assert_smooth(stream_since(robot, t0)[1])
     no_fault(robot)
 
