@@ -73,8 +73,14 @@ def cases(seconds: float) -> list[Case]:
     return out
 
 
-def analyse(case: Case, stream: dict[str, np.ndarray], cmds: list[dict[str, Any]],
-            sent: dict[int, float], t0: float, soft: list[float] | None) -> dict[str, Any]:  # fmt: skip
+def analyse(
+    case: Case,
+    stream: dict[str, np.ndarray],
+    cmds: list[dict[str, Any]],
+    sent: dict[int, float],
+    t0: float,
+    soft: list[float] | None,
+) -> dict[str, Any]:
     """The case's numbers from the setpoints played (``stream``), the batches (``cmds``),
     the send times of the messages (``sent``: seq → clock) and the stream's start ``t0``."""
     t = stream["t"]
@@ -231,7 +237,8 @@ def _ptp_duration(run: Any) -> float:
 
 def table(rows: list[tuple[str, dict[str, Any]]]) -> str:
     cols = ("lag_ms", "rms_mm", "latency_p50_ms", "latency_p99_ms", "settle_ratio",
-            "speed_ratio", "accel_ratio", "left_box_mm", "service_cpu", "fault", "braked")  # fmt: skip
+            "speed_ratio", "accel_ratio", "left_box_mm", "service_cpu", "fault",
+            "braked")  # fmt: skip
     head = f"{'case':<10}" + "".join(f"{c:>16}" for c in cols)
     lines = [head, "-" * len(head)]
     for name, r in rows:
