@@ -23,6 +23,7 @@ nav:
   - The robot model: model.md
   - Planner: planner.md
   - Protocol: protocol.md
+  - Servo mode: servo.md
   - Clocks and drives: clocks.md
   - Execution tests: testing.md
   - Real drives (CANopen): drives.md

@@ -73,7 +73,7 @@ def _frames(body: dict[str, Any], tool: PoseLike | None, work: PoseLike | None) 
 
 def pose_body(p: PoseLike) -> dict[str, Any]:
     """A pose as the protocol writes it: a Pose, a ``{"position", "rpy"}`` dict, or
-    [x, y, z] / [x, y, z, roll, pitch, yaw] [m, rad]."""
+    a list x, y, z (and roll, pitch, yaw), in m and rad."""
     return _pose(p)
 
 

@@ -354,6 +354,13 @@ class Recorder:
         # same message's q (the feedback its pose was estimated from).
         period = 1.0 / self.cfg.rate_3d
         est_t, est, frame = self._list("est.t"), self._list("est.v"), self._list("frame")
+        servo_t, servo_v = self._list("servo.t"), self._list("servo.v")
+        for m in states:
+            target = (m.get("servo") or {}).get("target")
+            if isinstance(target, dict) and "position" in target:
+                servo_t.append(m["t"])
+                servo_v.extend(target["position"])
+                servo_v.extend(target.get("rpy", (0.0, 0.0, 0.0)))
         for m in states:
             pose = m.get("pose")
             if pose is None:
@@ -419,6 +426,7 @@ class Recorder:
             ok = np.isfinite(period)
             add("timing/period", lead[ok, 0], period[ok, None])
             self._last_send = float(lead[-1, 0])
+        add("platform/servo_target", rows("servo.t", 1)[:, 0], rows("servo.v", 6))
         t = rows("fb.t", 1)[:, 0]
         add("sliders/q", t, rows("fb.q", 6))
         add("sliders/qd", t, rows("fb.qd", 6))

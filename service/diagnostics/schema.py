@@ -35,6 +35,8 @@ Entity tree::
     errors/following           following error q − q_cmd [m] (state, 50 Hz; 10 Hz at rest)
     platform/pose_cmd          x, y, z [m], roll, pitch, yaw [rad] planned, 1 ms
     platform/pose_est          the same estimated from feedback (state, 50 Hz; 10 Hz at rest)
+    platform/servo_target      the latest servo target (the state's servo.target: the tool
+                               in the work frame), against pose_cmd, which servo plans extend
     platform/condition         Jacobian condition number of the estimated pose (3-D rate)
     timing/lead                t_sample − t_send of a batch's first and last sample [s]
     timing/period              time between two setpoint batches sent [s]
@@ -82,6 +84,7 @@ SERIES: dict[str, list[str]] = {
     "errors/following": SLIDERS,
     "platform/pose_cmd": POSE,
     "platform/pose_est": POSE,
+    "platform/servo_target": POSE,
     "platform/condition": ["condition"],
     "timing/lead": ["first sample", "last sample"],
     "timing/period": ["period"],

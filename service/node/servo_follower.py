@@ -260,6 +260,9 @@ class ServoFollower:
             replaced = self.stream.splice([seg])
             if any(r.motion_id is not None for r in replaced):
                 self.supervisor.replaced(replaced, "servo", t_s)
+            # the commanded pose of the diagnostics (platform/pose_cmd), against the targets
+            self.ctx.observe("plan", {"motion_id": None, "start": t_s,
+                                      "trajectory": plan.trajectory})  # fmt: skip
         limited = None
         if plan.limited is not None:
             limited = {"limit": plan.limited.limit, "axis": plan.limited.axis}

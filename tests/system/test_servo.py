@@ -325,9 +325,6 @@ def test_a_sine_is_followed_with_no_lag_in_steady_state(robot: SimRobot) -> None
 def test_the_client_streams_in_a_block_and_a_vanished_client_ends_its_session(
     robot: SimRobot,
 ) -> None:
-    from service.client import Client
-    from service.network import make_config
-
     handled = int(robot.client.request("status", b'{"brief":true}')["servo_handled"])
     with robot.client.servo(timeout=0.5) as servo:
         assert servo.send(pose(0.002)) == 1
@@ -341,12 +338,14 @@ def test_the_client_streams_in_a_block_and_a_vanished_client_ends_its_session(
         HOME[1] + 0.002, abs=1e-6
     )
 
-    # Another program's session: it dies (its zenoh session closes) while its servo runs.
-    other = Client(config=make_config(connect=[robot.stack.endpoint], wait_for_peers=False))
-    stream = other.servo(timeout=0.5)
-    session = stream.session
+    # A client holds its session's liveliness token; the token goes away (the client
+    # died, its zenoh session closed): the session ends at once.
+    session = robot.client.request("servo_start", {"timeout": 0.5})["session"]
+    token = robot.session.liveliness().declare_token(f"{robot.keys['servo']}/alive/{session}")
     robot.advance(0.05)
-    other.session.close()
+    assert robot.client.status()["servo"]["session"] == session
+    token.undeclare()
+    ended: list[dict[str, Any]] = []
     for _ in range(50):
         robot.advance(0.02)
         ended = [e for e in events(robot, "servo_ended") if e["detail"]["session"] == session]
