@@ -100,6 +100,7 @@ class ServoTarget:
     hold: float
     timeout: float
     acceleration: Array | None = None  # (6,) the target's, estimated from the stream
+    jerk: Array | None = None  # (6,) the same
 
 
 @dataclass(frozen=True)
@@ -238,8 +239,9 @@ def pursue(
     su = norm_shares(d[:3], start.twist[:3], start.accel[:3], vt[:3])
     sw = norm_shares(d[3:], start.twist[3:], start.accel[3:], vt[3:])
     at = np.zeros(6) if target.acceleration is None else target.acceleration
+    jt = np.zeros(6) if target.jerk is None else target.jerk
     lam = jacobian_speed(robot, jacobian, vt, at)
-    vt, at = vt * lam, at * lam**2
+    vt, at, jt = vt * lam, at * lam**2, jt * lam**3
     scaled = lim.scaled(lam)
     vmax, amax, jmax = coordinate_limits(scaled, su, sw)
     inp, out = InputParameter(6), OutputParameter(6)
@@ -275,9 +277,10 @@ def pursue(
             # state close by runs past it and back).
             h = target.age + k * dt + LOOK_AHEAD
             inp.control_interface = ControlInterface.Position
-            inp.target_position = goal + vt * h + at * h * h / 2
-            inp.target_velocity = np.clip(vt + at * h, -vmax * (1 - 1e-9), vmax * (1 - 1e-9))
-            inp.target_acceleration = np.clip(at, -amax * (1 - 1e-9), amax * (1 - 1e-9))
+            inp.target_position = goal + h * (vt + h * (at / 2 + h * jt / 6))
+            v_h, a_h = vt + h * (at + h * jt / 2), at + h * jt
+            inp.target_velocity = np.clip(v_h, -vmax * (1 - 1e-9), vmax * (1 - 1e-9))
+            inp.target_acceleration = np.clip(a_h, -amax * (1 - 1e-9), amax * (1 - 1e-9))
             inp.minimum_duration = LOOK_AHEAD
         else:
             # The stream period is over: to rest at the latest target itself (a stream

@@ -127,8 +127,8 @@ class Commands:
             if self.servo is not None and self.servo.session is not None:
                 # A ptp replaces a servo session as it replaces a motion; a path or a
                 # trajectory only from rest (else it stays refused, the session going on).
-                with ctx.lock:
-                    resting = tl.state_at(tl.grid(ctx.now())).at_rest_now
+                with ctx.lock:  # nothing moving now nor planned after
+                    resting = not [g for g in tl.segments if g.end >= ctx.now()]
                 if req.kind == "ptp" or resting:
                     self.servo.end_for_motion()
             epoch = stream.epoch

@@ -234,6 +234,8 @@ class ServoFollower:
             if target.position is None:  # twist of the tool origin → of the platform origin
                 r = state.rotation @ s.settings.frames.tool_position
                 velocity = np.concatenate([velocity[:3] - np.cross(velocity[3:], r), velocity[3:]])
+            # The pursuit lasts one stream period after the plan could next be replaced
+            # (react after the next message): until then the plan is the one in force.
             hold = target.period if target.period > 0.0 else 0.0
             goal = ServoTarget(target.position, target.rotation, velocity, t_s - target.arrived,
                                hold, s.settings.timeout, target.acceleration)  # fmt: skip

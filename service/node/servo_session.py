@@ -93,6 +93,8 @@ class StreamTarget:
     arrived: float  # service time [s]
     raw: dict[str, Any]  # the message's pose or twist, as sent (for the state)
     chord: Array  # (6,) the mean velocity since the message before (zero: none)
+    jerk: Array | None = None  # (6,) the target's, estimated from the stream
+    bend: Array | None = None  # (6,) the chords' difference quotient (acceleration then)
 
 
 @dataclass
@@ -181,18 +183,21 @@ class ServoSession:
         pose = Pose.from_dict(body, "pose")
         p, R = platforms_from_tools(frames, pose.position, pose.rotation)
         p0, R0 = p[0], R[0]
-        vel, acc, chord = zero, zero, zero
+        vel, acc, chord, jerk, bend = zero, zero, zero, zero, None
         if fresh and prev is not None and prev.position is not None and prev.rotation is not None:
-            # The chord's velocity is the target's half a period ago; the chords' difference
-            # its acceleration there: carried to now, v = chord + a·period/2.
+            # Finite differences of the stream: the chord is the target's velocity half a
+            # period ago, the chords' difference its acceleration a period ago, theirs its
+            # jerk one and a half periods ago; each carried to now by the next.
             chord = np.concatenate([(p0 - prev.position) / period,
                                     log_so3(R0 @ prev.rotation.T) / period])  # fmt: skip
             if prev.period > 0.0:
-                acc = (chord - prev.chord) / (0.5 * (period + prev.period))
-            vel = chord + acc * (0.5 * period)
-        return StreamTarget(
-            seq, p0, R0, vel, acc, period if fresh else 0.0, now, pose.to_dict(), chord
-        )
+                bend = (chord - prev.chord) / (0.5 * (period + prev.period))
+                if prev.bend is not None:
+                    jerk = (bend - prev.bend) / period
+                acc = bend + jerk * period
+            vel = chord + (acc - jerk * (0.5 * period)) * (0.5 * period)
+        return StreamTarget(seq, p0, R0, vel, acc, period if fresh else 0.0, now,
+                            pose.to_dict(), chord, jerk, bend)  # fmt: skip
 
     def rejected_report(self) -> dict[str, Any] | None:
         """The drops since the last report ({count, reasons}), or None; resets them."""
