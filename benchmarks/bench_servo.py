@@ -145,7 +145,7 @@ def run_sim(args: argparse.Namespace) -> list[tuple[str, dict[str, Any]]]:
             wall = time.monotonic() - began
             # sim: a message is sent at its t and arrives (jitter aside) then
             sent = {i: t0 + float(case.times[i]) for i in range(len(case.times))}
-            res = analyse(case, run.stream(), run.stack.seen("cmd", before), sent, t0, box)
+            res = analyse(case, run.stack.stream(), run.stack.seen("cmd", before), sent, t0, box)
             res |= _faults(run.client.status(), run.new_events()) | {"wall_s": wall}
             if case.name == "step":
                 res["ptp_s"] = _ptp_duration(run)
@@ -229,10 +229,15 @@ def _faults(status: dict[str, Any], events: list[dict[str, Any]]) -> dict[str, A
 
 
 def _ptp_duration(run: Any) -> float:
+    """The duration ``check`` gives for the same 30 mm ptp from rest at home (planned here
+    as the service's planner plans it: a check starts where the robot is)."""
+    from planner.plan import plan
+    from planner.request import parse_request
+    from planner.trajectory import PlatformState
+
     target = (HOME + [0, 0.030, 0]).tolist()
-    reply = run.client.request("check", {"kind": "ptp", "target": {"position": target},
-                                         "start": {"position": HOME.tolist()}})  # fmt: skip
-    return float(reply["duration"])
+    req = parse_request({"kind": "ptp", "target": {"position": target}})
+    return float(plan(ROBOT, req, PlatformState.at_rest(ROBOT.home)).duration)
 
 
 def table(rows: list[tuple[str, dict[str, Any]]]) -> str:
