@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -204,6 +204,64 @@ class SimRun:
     def advance(self, dt: float) -> None:
         self.run_until(self.t + dt)
 
+    def wait_servo(self, handled: int, answered: Callable[[], int] | None = None) -> None:
+        """Wait (time standing) until the service has taken ``handled`` servo messages in
+        all: a message published now is then planned at this simulated instant. With
+        ``answered`` (the latest ``servo_seq`` this process has seen on ``{ns}/cmd``),
+        also until the plan of the latest message planned has been seen going out: the
+        drives, which get it from the same put, then have it before time runs on."""
+        deadline = time.monotonic() + self.wall_timeout
+        while True:
+            s = self.client.request("status", b'{"brief":true}')
+            planned = int(s.get("servo_planned", -1))
+            if int(s.get("servo_handled", 0)) >= handled and (
+                answered is None or answered() >= planned
+            ):
+                return
+            if time.monotonic() > deadline:
+                raise RunError(
+                    f"the service did not take servo message {handled} in "
+                    f"{self.wall_timeout:g} s of wall time; logs in {self.stack.tmp}"
+                )
+            time.sleep(0.0005)
+
+    def servo_stream(
+        self,
+        times: Sequence[float],
+        poses: Sequence[Sequence[float]],
+        *,
+        start: dict[str, Any] | None = None,
+        rate: float | None = None,
+        jitter: float = 0.0,
+        drop: float = 0.0,
+        seed: int = 0,
+        stop: bool = True,
+    ) -> dict[str, Any]:
+        """Arm a servo session (``start``: the body of ``servo/start``), deliver the
+        targets ``times`` [s from now] and ``poses`` [x, y, z(, roll, pitch, yaw)] at
+        simulated instants (:mod:`service.stack.servo_stream`: ``rate`` resamples, seeded
+        ``jitter`` and ``drop``), then, with ``stop``, ``servo/stop`` and time until the
+        session has ended. Returns ``{"session", "delivered", "ended"}`` (the
+        servo_ended event, or None without ``stop``)."""
+        from service.stack.servo_stream import check_targets, deliver, resample, schedule
+
+        times, poses = check_targets(list(times), [list(p) for p in poses])
+        if rate is not None:
+            times, poses = resample(times, poses, rate)
+        reply = self.client.request("servo_start", start or {})
+        session = reply["session"]
+        t0 = self.t
+        sent = deliver(self, session, schedule(times, poses, jitter=jitter, drop=drop,
+                                               seed=seed), t0)  # fmt: skip
+        ended = None
+        if stop:
+            since = self.last_seq
+            self.new_events()
+            since = max(since, -1)
+            self.client.request("servo_stop", {})
+            ended = self.wait_event("servo_ended", since_seq=since)
+        return {"session": session, "delivered": sent, "ended": ended}
+
     # ---- requests and events ---------------------------------------------------------
 
     def new_events(self) -> list[dict[str, Any]]:
@@ -293,7 +351,7 @@ class MotionRow:
     motion_id: str | None
     kind: str | None
     tag: str | None
-    outcome: str | None = None  # finished, replaced, stopped, failed, refused
+    outcome: str | None = None  # finished, replaced, stopped, failed, refused, ended
     duration: float | None = None
     max_following_error: float | None = None
     final_position_error: float | None = None
@@ -385,11 +443,30 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot | None = None) -> Ru
         settle_ended()
         body = step.body
         row = MotionRow(step.index + 1, None, body.get("kind") if step.action == "request"
-                        else "stop", body.get("tag") if isinstance(body.get("tag"), str)
+                        else step.action, body.get("tag") if isinstance(body.get("tag"), str)
                         else None)  # fmt: skip
         rows.append(row)
         prev_motion, prev_stop_seq = None, None
         seq_before = run.events[-1]["seq"] if run.events else -1
+        if step.action == "servo":
+            sent_by_script.update(open_rows)  # a servo stream replaces what runs
+            prev_start = row.starts_at = run.t
+            try:
+                out = run.servo_stream(body["times"], body["poses"], start=body["start"],
+                                       rate=body["rate"], jitter=body["jitter"],
+                                       drop=body["drop"], seed=body["seed"])  # fmt: skip
+            except ServiceTimeoutError:
+                raise
+            except PrrsError as exc:
+                row.outcome, row.error = "refused", {"code": exc.code, "message": exc.message}
+                continue
+            ended = out["ended"]
+            row.duration = float(ended["t"]) - prev_start
+            row.outcome = "ended" if ended["detail"]["reason"] == "stopped" else "failed"
+            if row.outcome == "failed":
+                why = ended["detail"]["reason"]
+                row.error = {"code": f"servo_{why}", "message": f"the servo session ended: {why}"}
+            continue
         try:
             if step.action == "request":
                 reply = run.client.request("motion", body)
@@ -429,7 +506,7 @@ def run_script(run: SimRun, steps: list[Step], robot: Robot | None = None) -> Ru
     drives = run.drives()
     fault = status.get("fault")
     ok = fault is None and all(
-        r.outcome == "finished"
+        r.outcome in ("finished", "ended")
         or (r.outcome in ("replaced", "stopped") and r.motion_id in sent_by_script)
         for r in rows
     )
