@@ -21,6 +21,24 @@ from planner import fused
 
 Array = NDArray[np.float64]
 
+#: Smallest share of a norm limit given to a coordinate (ruckig needs positive limits).
+SHARE_FLOOR = 1e-3
+
+
+def norm_shares(*directions: Array) -> Array:
+    """Per-coordinate shares (3,) of a norm limit with unit 2-norm: Σ c_i² = 1, so
+    ‖(c_1 L, c_2 L, c_3 L)‖ = L and any motion inside the per-coordinate limits c_i L keeps
+    the norm limit L. c_i = max over the directions d of |d_i| / ‖d‖ (a move's displacement,
+    and the velocity and acceleration a retarget must brake), floored at SHARE_FLOOR."""
+    c = np.full(3, SHARE_FLOOR)
+    for d in directions:
+        n = float(np.linalg.norm(d))
+        if n > 0.0:
+            c = np.maximum(c, np.abs(d) / n)
+    out: Array = c / np.linalg.norm(c)
+    return out
+
+
 TOLERANCE = 1e-6  # relative: ruckig keeps its limits to 1e-12, QP solutions to ~1e-7
 
 SLIDER_LIMITS = ("slider_velocity", "slider_acceleration", "slider_jerk", "slider_force")

@@ -77,7 +77,7 @@ from control.pose import Pose
 from control.robot import Robot
 from control.screws import log_so3, so3_left_jacobian, so3_left_jacobian_dot
 from planner import fused
-from planner.limits import TOLERANCE
+from planner.limits import TOLERANCE, norm_shares
 from planner.request import MIN_SPEED
 from planner.trajectory import (
     PlatformState,
@@ -89,8 +89,6 @@ from planner.trajectory import (
 
 Array = NDArray[np.float64]
 
-#: Smallest share of a limit given to a coordinate (ruckig needs positive limits).
-_FLOOR = 1e-3
 #: ruckig's result codes (ruckig/result.hpp) that its Python binding has no member for:
 #: ``calculate`` raises ``ValueError("-101 is not a valid Result.")`` on them.
 _UNNAMED_RESULTS = {-101: "ErrorTrajectoryDuration", -104: "ErrorZeroLimits"}
@@ -138,22 +136,6 @@ class MotionLimits:
         )
 
 
-def _shares(*directions: Array) -> Array:
-    """Per-coordinate shares (3,) of a norm limit, with unit 2-norm so that the norm of
-    any motion within the per-coordinate limits stays within the norm limit.
-
-    Each coordinate gets the largest share it needs for the displacement and for the
-    current velocity and acceleration (a retarget must brake those), floored above 0.
-    """
-    c = np.full(3, _FLOOR)
-    for d in directions:
-        n = float(np.linalg.norm(d))
-        if n > 0.0:
-            c = np.maximum(c, np.abs(d) / n)
-    out: Array = c / np.linalg.norm(c)
-    return out
-
-
 def _solve(
     x0: Array, v0: Array, a0: Array, target: Array, lim: MotionLimits, dt: float, stop: bool
 ) -> RuckigTrajectory:
@@ -168,8 +150,8 @@ def _solve(
         du, dw = target[:3] - x0[:3], target[3:] - x0[3:]
     inp.target_velocity = np.zeros(6)
     inp.target_acceleration = np.zeros(6)
-    su = _shares(du, v0[:3], a0[:3])
-    sw = _shares(dw, v0[3:], a0[3:])
+    su = norm_shares(du, v0[:3], a0[:3])
+    sw = norm_shares(dw, v0[3:], a0[3:])
     inp.max_velocity = np.concatenate([lim.velocity * su, lim.angular_velocity * sw])
     inp.max_acceleration = np.concatenate([lim.acceleration * su, lim.angular_acceleration * sw])
     inp.max_jerk = np.concatenate([lim.jerk * su, lim.angular_jerk * sw])

@@ -60,7 +60,7 @@ from control.kinematics import inverse_kinematics, jacobian_condition
 from control.pose import matrix_from_rpy, rpy_from_matrix
 from control.robot import Robot
 from control.screws import exp_so3, log_so3, so3_left_jacobian, so3_left_jacobian_dot
-from planner.limits import TOLERANCE
+from planner.limits import TOLERANCE, norm_shares
 from planner.ptp import MotionLimits, plan_stop
 from planner.soft_limits import AXES, SoftLimits
 from planner.trajectory import PlatformState, Trajectory, build_trajectory
@@ -73,8 +73,6 @@ SLOW_CONDITION = 0.6
 MIN_CONDITION_SPEED = 0.05
 #: A plan's samples at most: its stop follows within this [s] of its start.
 MAX_PLAN = 3.0
-#: Smallest share of a norm limit given to a coordinate (ruckig needs positive limits).
-FLOOR = 1e-3
 #: Replans slower when a measured limit is broken, at most.
 MAX_REPLANS = 4
 #: [s] how far ahead the pursuit meets the predicted target while the stream moves it.
@@ -119,19 +117,6 @@ class Following:
     trajectory: Trajectory | None
     limited: Limited | None
     speed: float  # the time scale the plan was made at (conditioning and sliders)
-
-
-def norm_shares(*directions: Array) -> Array:
-    """Per-coordinate shares (3,) of a norm limit with unit 2-norm: Σ c_i² = 1, so
-    ‖(c_1 L, c_2 L, c_3 L)‖ = L and any motion inside the per-coordinate limits keeps the
-    norm limit L. c_i = max over the directions d of |d_i| / ‖d‖, floored at FLOOR."""
-    c = np.full(3, FLOOR)
-    for d in directions:
-        n = float(np.linalg.norm(d))
-        if n > 0.0:
-            c = np.maximum(c, np.abs(d) / n)
-    out: Array = c / np.linalg.norm(c)
-    return out
 
 
 def coordinate_limits(lim: MotionLimits, su: Array, sw: Array) -> tuple[Array, Array, Array]:
@@ -471,4 +456,4 @@ def _brake_now(
     return Following(stop, why, lam)
 
 
-__all__ = ["Following", "Limited", "ServoTarget", "follow", "norm_shares"]
+__all__ = ["Following", "Limited", "ServoTarget", "follow"]
