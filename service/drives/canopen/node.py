@@ -416,13 +416,7 @@ class CanopenDrives:
         here = self._last.q if self._last is not None else None
         if here is None:
             return
-        change = self._inbox.switch(self.master.k, here)
-        if change is True:
-            self.master.disable()
-            log.info("drives disabled at t = %.3f, as the service commands", self._next_t())
-        elif change is False:
-            self.master.enable()  # after a fault: the fault reset first
-            log.info("drives re-enabled at t = %.3f", self._next_t())
+        self._wall_switches(self.master.k, here)
 
     def _frame_plan(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
         """The setpoints of each cycle of the next frame when all of it may run now, else
@@ -496,8 +490,8 @@ class CanopenDrives:
     # ---- the wall clock: the cycle thread's feedback, published off it -------------------
 
     def _wall_switches(self, k: int, here: np.ndarray) -> None:
-        """The service's brake or its release at SYNC k (the cycle thread, under the
-        lock)."""
+        """The service's brake or its release at SYNC k (under the lock: on the wall clock
+        the cycle thread's, on the simulated clock the cycle's)."""
         change = self._inbox.switch(k, here)
         if change is True:
             self.master.disable()
