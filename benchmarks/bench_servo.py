@@ -16,7 +16,8 @@ Cases (the stream: a 1 Hz ±20 mm sine in y with a 0.5 Hz ±3° yaw, unless said
 Every case also reports the worst ratio of a commanded slider speed or acceleration to its
 limit, whether a commanded pose left the soft box, and any fault (the guard) or brake of
 the drives. The simulated clock's numbers are exact; the wall clock's depend on the host:
-run it when ``uptime`` is lowest, and under ``../shared/tools/slow-host --cpus 1.0`` too.
+run it when ``uptime`` is lowest, and on a slowed host too (half a core with random
+freezes: docs/clocks.md says what ``slow-host`` is).
 
 Run: ``python -m benchmarks.bench_servo --clock sim`` (and ``--clock wall``).
 """
