@@ -38,7 +38,6 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from functools import partial
 from typing import Any
 
 import numpy as np
@@ -48,13 +47,13 @@ from control.plant import PlantConfig
 from control.pose import Pose
 from control.robot import Robot
 from service.drives.plant_drives import PlantDrives, parse_setpoints
-from service.drives.sim_bodies import parse_budget, parse_reset
+from service.drives.sim_bodies import parse_reset
+from service.drives.sim_budget import SimBudget
 from service.protocol import (
     alive_who,
     answer,
     encode,
     encode_measured,
-    encode_reply,
 )
 
 log = logging.getLogger("prrs.sim")
@@ -77,8 +76,10 @@ class LockstepConfig:
     start: Pose | None = None
 
 
-class LockstepDrives(PlantDrives):
+class LockstepDrives(PlantDrives, SimBudget):
     """The plant behind six drives on the simulated clock (see the module docstring)."""
+
+    log = log  # the logger of SimBudget's replies
 
     def __init__(
         self,
@@ -158,37 +159,6 @@ class LockstepDrives(PlantDrives):
             with self._cond:
                 self._heard_service = time.monotonic()
 
-    def _on_run(self, query: zenoh.Query) -> None:
-        answer(query, self.keys["sim_run"], partial(self._set_budget, query), log)
-
-    def _set_budget(self, query: zenoh.Query, raw: bytes) -> dict[str, Any] | None:
-        """The time budget: ``{"until": T}`` runs until T, ``{"until": null}`` freely, ``{}``
-        changes nothing; every reply reports where the drives are, with ``wait`` once time
-        is there (None: a thread of its own replies then)."""
-        budget = parse_budget(raw)
-        with self._cond:
-            if budget.until is not None:
-                self._until = budget.until
-                self._cond.notify_all()
-            reply = self._report()
-        if budget.wait and not math.isinf(self._until):
-            # Not on zenoh's thread: it also delivers the setpoints time waits for.
-            threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
-            return None
-        return reply
-
-    def _reply_at_budget(self, query: zenoh.Query) -> None:
-        """Reply once time has reached the budget (or after 60 s of wall time)."""
-        deadline = time.monotonic() + 60.0
-        with self._cond:
-            while self.plant.now < self._until - 1e-9 and not self._stop.is_set():
-                if not self._cond.wait(min(1.0, deadline - time.monotonic())):
-                    if time.monotonic() >= deadline:
-                        break
-            reply = self._report()
-        with query:
-            query.reply(self.keys["sim_run"], encode_reply(reply))
-
     def _on_reset(self, query: zenoh.Query) -> None:
         answer(query, self.keys["sim_reset"], self._reset_world, log)
 
@@ -216,6 +186,9 @@ class LockstepDrives(PlantDrives):
         log.info("a new world at t = %.3f", plant.now)
         self._cond.notify_all()
         return self._report()
+
+    def _short_of_budget(self) -> bool:
+        return self.plant.now < self._until - 1e-9
 
     def _report(self) -> dict[str, Any]:
         p, R = self.plant.pose()

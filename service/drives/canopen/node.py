@@ -36,7 +36,6 @@ import time
 from array import array
 from collections import deque
 from dataclasses import dataclass, field, replace
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +58,8 @@ from service.drives.canopen.setpoint_inbox import SetpointInbox
 from service.drives.canopen.wall_cycle import CycleTimes, WallCycle, in_stalls
 from service.drives.cia402.statemachine import state_of
 from service.drives.plant_drives import parse_setpoints
-from service.drives.sim_bodies import MAX_SIM_TIME, parse_budget, parse_reset
+from service.drives.sim_bodies import MAX_SIM_TIME, parse_reset
+from service.drives.sim_budget import SimBudget
 from service.drives.stalls import StallWitness
 from service.protocol import (
     alive_who,
@@ -67,7 +67,6 @@ from service.protocol import (
     decode_body,
     encode,
     encode_measured,
-    encode_reply,
     keys,
 )
 from service.realtime import freeze_heap
@@ -103,9 +102,11 @@ class CanopenNodeConfig:
     injections: tuple[Injection, ...] = field(default_factory=tuple)
 
 
-class CanopenDrives:
+class CanopenDrives(SimBudget):
     """See the module docstring. Construction brings the drives up (raises
     :class:`~service.drives.canopen.errors.BringUpError`); :meth:`start` runs the cycle."""
+
+    log = log  # the logger of SimBudget's replies
 
     def __init__(
         self,
@@ -270,34 +271,6 @@ class CanopenDrives:
             with self._cond:
                 self._heard_service = time.monotonic()
 
-    def _on_run(self, query: zenoh.Query) -> None:
-        answer(query, self.keys["sim_run"], partial(self._set_budget, query), log)
-
-    def _set_budget(self, query: zenoh.Query, raw: bytes) -> dict[str, Any] | None:
-        """The time budget, as ``prrs sim --clock sim``'s (docs/clocks.md); None: a thread
-        of its own replies once time is there."""
-        budget = parse_budget(raw)
-        with self._cond:
-            if budget.until is not None:
-                self._until = budget.until
-                self._cond.notify_all()
-            reply = self._report()
-        if budget.wait and not math.isinf(self._until):
-            threading.Thread(target=self._reply_at_budget, args=(query,), daemon=True).start()
-            return None
-        return reply
-
-    def _reply_at_budget(self, query: zenoh.Query) -> None:
-        deadline = time.monotonic() + 60.0
-        with self._cond:
-            while self._next_t() <= self._until + 1e-9 and not self._stop.is_set():
-                if not self._cond.wait(min(1.0, deadline - time.monotonic())):
-                    if time.monotonic() >= deadline:
-                        break
-            reply = self._report()
-        with query:
-            query.reply(self.keys["sim_run"], encode_reply(reply))
-
     def _on_reset(self, query: zenoh.Query) -> None:
         answer(query, self.keys["sim_reset"], self._reset_world, log)
 
@@ -407,6 +380,9 @@ class CanopenDrives:
         }
 
     # ---- the cycle -------------------------------------------------------------------------
+
+    def _short_of_budget(self) -> bool:
+        return self._next_t() <= self._until + 1e-9
 
     def _next_t(self) -> float:
         return self.timing.sync_time(self.master.k)
