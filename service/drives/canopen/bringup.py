@@ -16,7 +16,8 @@ from __future__ import annotations
 import logging
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import canopen
@@ -72,50 +73,47 @@ class BringUp:
 
     # ---- SDO with errors that name the node and the object ------------------------------
 
-    def read(self, node_id: int, index: int, sub: int, fmt: str) -> int:
+    @contextmanager
+    def _sdo(self, node_id: int, index: int, sub: int, refused: str, unanswered: str,
+             hint: str = "") -> Iterator[None]:  # fmt: skip
+        """An SDO transfer's errors as BringUpError naming the node and the object:
+        ``refused`` and ``unanswered`` say what was being done, for an abort and for
+        silence (``hint``: what to check then)."""
+        obj = f"0x{index:04X}:{sub}"
         try:
-            raw = self.bus.nodes[node_id].sdo.upload(index, sub)
+            yield
         except canopen.SdoAbortedError as exc:
             raise BringUpError(
-                f"node {node_id}: reading 0x{index:04X}:{sub} was refused with SDO abort "
-                f"0x{exc.code:08X} ({exc})",
+                f"node {node_id}: {refused} was refused with SDO abort 0x{exc.code:08X} ({exc})",
                 node=node_id,
-                object=f"0x{index:04X}:{sub}",
+                object=obj,
                 abort=exc.code,
             ) from None
         except canopen.SdoCommunicationError as exc:
             raise BringUpError(
-                f"node {node_id}: no answer reading 0x{index:04X}:{sub} ({exc}); is the drive "
-                "powered and on the bus, with this node id and bit rate?",
+                f"node {node_id}: no answer {unanswered} ({exc}){hint}",
                 node=node_id,
-                object=f"0x{index:04X}:{sub}",
+                object=obj,
             ) from None
+
+    def read(self, node_id: int, index: int, sub: int, fmt: str) -> int:
+        obj = f"0x{index:04X}:{sub}"
+        hint = "; is the drive powered and on the bus, with this node id and bit rate?"
+        with self._sdo(node_id, index, sub, f"reading {obj}", f"reading {obj}", hint):
+            raw = self.bus.nodes[node_id].sdo.upload(index, sub)
         size = struct.calcsize("<" + fmt)
         if len(raw) < size:
             raise BringUpError(
-                f"node {node_id}: 0x{index:04X}:{sub} has {len(raw)} bytes, expected {size}",
+                f"node {node_id}: {obj} has {len(raw)} bytes, expected {size}",
                 node=node_id,
-                object=f"0x{index:04X}:{sub}",
+                object=obj,
             )
         return int(struct.unpack_from("<" + fmt, raw)[0])
 
     def write(self, node_id: int, index: int, sub: int, fmt: str, value: int) -> None:
-        try:
+        obj = f"0x{index:04X}:{sub}"
+        with self._sdo(node_id, index, sub, f"writing {value} to {obj}", f"writing {obj}"):
             self.bus.nodes[node_id].sdo.download(index, sub, struct.pack("<" + fmt, value))
-        except canopen.SdoAbortedError as exc:
-            raise BringUpError(
-                f"node {node_id}: writing {value} to 0x{index:04X}:{sub} was refused with SDO "
-                f"abort 0x{exc.code:08X} ({exc})",
-                node=node_id,
-                object=f"0x{index:04X}:{sub}",
-                abort=exc.code,
-            ) from None
-        except canopen.SdoCommunicationError as exc:
-            raise BringUpError(
-                f"node {node_id}: no answer writing 0x{index:04X}:{sub} ({exc})",
-                node=node_id,
-                object=f"0x{index:04X}:{sub}",
-            ) from None
 
     # ---- the sequence -------------------------------------------------------------------
 
